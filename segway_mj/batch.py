@@ -33,6 +33,7 @@ class RunSummary:
     first_violation: float
     settle_time: float
     peak_abs_tau: float
+    max_abs_theta: float
     max_theta_over_rho1: float
     final_theta: float
     final_x: float
@@ -136,6 +137,7 @@ def _run_group(
     reason = [""] * n
     first_exit = np.full(n, np.inf)
     max_ratio = np.zeros(n)
+    max_abs = np.zeros(n)
     last_outside = np.full(n, -1, np.int64)
     peak_tau = np.zeros(n)
     positive = np.zeros(n, bool)  # the sign of the last non-zero N(ζ)
@@ -165,6 +167,7 @@ def _run_group(
         a = np.abs(qpos[:, 1])
         ratio = a / (rho_span * np.exp(-l1 * t) + rho_inf)
         np.maximum(max_ratio, ratio, out=max_ratio)
+        np.maximum(max_abs, a, out=max_abs)
         if not (ratio < 1.0).all():
             newly = alive & ~(ratio < 1.0) & (first_exit == np.inf)
             first_exit[newly] = t
@@ -232,6 +235,7 @@ def _run_group(
                 first_violation=float(first_exit[i]),
                 settle_time=float(settle),
                 peak_abs_tau=float(peak_tau[i]),
+                max_abs_theta=float(max_abs[i]),
                 max_theta_over_rho1=float(max_ratio[i]),
                 final_theta=float(final[i, 2]),
                 final_x=float(final[i, 0]),
