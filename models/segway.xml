@@ -20,6 +20,9 @@
     <flag contact="disable"/>
   </option>
 
+  <!-- userdata[0]: the address of the compiled law's workspace, for the callback hook. -->
+  <size nuserdata="1"/>
+
   <default>
     <default class="segway">
       <joint damping="0" armature="0" frictionloss="0"/>

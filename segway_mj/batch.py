@@ -1,30 +1,46 @@
-"""Many runs at once: MuJoCo's batch stepping threads, the controllers on numpy arrays.
+"""Many runs at once: each run's closed loop compiled, on a pool of threads.
 
-A sweep's runs share one loop: at every control step the law is evaluated once for all of
-them (it works on arrays), and ``mujoco.batch.Batch`` steps every plant on a thread pool.
-Each run keeps its own compiled model (its own masses and lengths), initial state,
-disturbance windows and gains. Results are the same at any thread count.
+A built-in law (or any controller with a ``compiled()`` law) runs entirely in native code
+(:func:`segway_mj.native.kernel.advance`) with the GIL released, so the threads of one
+process keep every core busy and each run goes at the speed of a bare ``mj_step`` loop.
+What does not change between runs is computed once: runs that share plant parameters and
+timestep share one compiled model, and runs that also share a control period and LQR
+weights share one LQR design. A Python controller runs through :func:`segway_mj.sim.simulate`
+instead (one at a time per process: the sweep gives it a process per core). Results do not
+depend on the thread count: every run is computed alone, by the same code as a single run.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
 
+import mujoco
 import numpy as np
-from mujoco.batch import Batch
 
-from segway_mj.controllers import LQR
-from segway_mj.controllers.ppc import PPC
-from segway_mj.plant import Plant
+from segway_mj.controllers import LQR, PPC, CompiledLaw, LQRWeights
+from segway_mj.dynamics import PlantParams
+from segway_mj.native import kernel as kn
+from segway_mj.native import workspace
+from segway_mj.plant import Plant, compiled_model
+from segway_mj.result import RunStats
 from segway_mj.scenario import Scenario
-from segway_mj.sim import FALL_ANGLE, TORQUE_DIVERGED, _wrench_schedule
+from segway_mj.sim import make_controller, simulate
 
 
 @dataclass(frozen=True)
 class RunSummary:
-    """What a sweep keeps of one run (SI units, angles in rad; NaN where not defined)."""
+    """What a sweep keeps of one run (SI units, angles in rad; NaN where not defined).
+
+    ``status`` is ``completed``, ``diverged`` (the run was stopped: ``reason`` says why) or
+    ``error`` (the run could not be made or its controller failed: ``reason`` says how).
+    """
 
     status: str
     reason: str
@@ -42,9 +58,120 @@ class RunSummary:
     nussbaum_sign_changes: int
 
 
-def _group_key(sc: Scenario) -> tuple[float, float, int, str]:
-    kind = sc.controller.type if sc.controller.type in ("ppc", "lqr") else "custom"
-    return (sc.timestep, sc.control_period, sc.steps, kind)
+def summary_of(stats: RunStats, status: str, stop_kind: str, stop_time: float) -> RunSummary:
+    """A sweep's row from a run's statistics (the single-run figures, condensed)."""
+    kept = stats.first_envelope_exit is None
+    return RunSummary(
+        status=status,
+        reason=stop_kind or ("" if kept else "left the rho1 envelope"),
+        failure_time=stop_time,
+        envelope_kept=kept,
+        first_violation=math.nan if kept else float(stats.first_envelope_exit or 0.0),
+        settle_time=stats.settle_time,
+        peak_abs_tau=stats.peak_abs_tau,
+        max_abs_theta=stats.max_abs_theta,
+        max_theta_over_rho1=stats.max_theta_over_rho1,
+        final_theta=stats.final_theta,
+        final_x=stats.final_x,
+        final_v=stats.final_v,
+        diverged=status == "diverged",
+        nussbaum_sign_changes=stats.sign_changes,
+    )
+
+
+def error_summary(reason: str) -> RunSummary:
+    """The row of a run that could not be run (its reason says why)."""
+    nan = math.nan
+    return RunSummary("error", reason, nan, False, nan, math.inf, nan, nan, nan, nan, nan, nan,
+                      False, 0)  # fmt: skip
+
+
+def is_compiled(sc: Scenario) -> bool:
+    """Whether the scenario's controller runs natively in a sweep (ppc and lqr do)."""
+    return sc.controller.type in ("ppc", "lqr")
+
+
+@lru_cache(maxsize=1024)
+def _lqr_law(params: PlantParams, timestep: float, control_period: float, w: LQRWeights) -> Any:
+    plant = Plant(params, timestep=timestep)
+    A, B = plant.linearize(control_period=control_period)
+    return LQR.design(A, B, w).compiled()
+
+
+def compiled_law(sc: Scenario) -> CompiledLaw:
+    """The scenario's built-in law; an LQR design is shared by runs that would repeat it."""
+    if sc.controller.type == "ppc":
+        c = PPC(sc.controller.ppc)
+        c.reset(control_period=sc.control_period)
+        return c.compiled()
+    law: CompiledLaw = _lqr_law(sc.plant, sc.timestep, sc.control_period, sc.controller.lqr)
+    return law
+
+
+class Cancelled(Exception):
+    """The run was stopped from outside (a sweep interrupted) before it finished."""
+
+
+def run_compiled(
+    sc: Scenario, law: CompiledLaw, cancel: threading.Event | None = None
+) -> RunSummary:
+    """One run, natively, keeping its statistics only; safe to call from many threads."""
+    m = compiled_model(sc.plant, sc.timestep)
+    d = mujoco.MjData(m)
+    ini, r = sc.initial, sc.plant.r
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.qpos[:] = [ini.x, ini.theta, ini.x / r - ini.theta]
+    d.qvel[:] = [ini.v, ini.theta_dot, ini.v / r - ini.theta_dot]
+    mujoco.mj_forward(m, d)
+    chassis = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")
+    ws = workspace.build(sc, law, nbody=m.nbody, chassis=chassis)
+    # Long runs go in slices so that a cancelled sweep stops within a second or so.
+    slice_steps = 100_000
+    done = 0
+    while done < sc.steps and ws[kn.STOP] == 0:
+        if cancel is not None and cancel.is_set():
+            raise Cancelled
+        kn.advance(m._address, d._address, ws, law.step, min(slice_steps, sc.steps - done))
+        done = int(ws[kn.K])
+    if ws[kn.STOP] == 0:
+        kn.finish(m._address, d._address, ws)
+    stats = workspace.stats(ws)
+    why = int(ws[kn.STOP])
+    if why == 0:
+        return summary_of(stats, "completed", "", math.nan)
+    kind = workspace.STOP_NAMES[why]
+    status = "error" if why == kn.STOP_NONFINITE_TORQUE else "diverged"
+    return summary_of(stats, status, kind, int(ws[kn.STOP_K]) * sc.timestep)
+
+
+def run_python(sc: Scenario) -> RunSummary:
+    """One run of a Python (``module:Class``) controller, through the single-run loop."""
+    from segway_mj.sim import ControllerError
+
+    plant = Plant(sc.plant, timestep=sc.timestep)
+    try:
+        controller, _ = make_controller(sc, plant)
+        run = simulate(sc, plant=plant, controller=controller, internals=False, keep_log=False)
+    except (ControllerError, ValueError) as exc:
+        return error_summary(f"{type(exc).__name__}: {exc}")
+    stop = run.stop_event
+    return summary_of(
+        run.stats,
+        "completed" if stop is None else "diverged",
+        "" if stop is None else stop.kind,
+        math.nan if stop is None else stop.t,
+    )
+
+
+def run_one(sc: Scenario, cancel: threading.Event | None = None) -> RunSummary:
+    """Any scenario's run as a sweep row; a run that cannot be made is an ``error`` row."""
+    if not is_compiled(sc):
+        return run_python(sc)
+    try:
+        law = compiled_law(sc)
+    except (ValueError, np.linalg.LinAlgError) as exc:  # e.g. a Riccati equation with no solution
+        return error_summary(f"{type(exc).__name__}: {exc}")
+    return run_compiled(sc, law, cancel)
 
 
 def simulate_batch(
@@ -55,193 +182,31 @@ def simulate_batch(
 ) -> list[RunSummary]:
     """Run every scenario; returns one summary each, in order.
 
-    Scenarios with the same physics step, control period, duration and controller kind run
-    together. ``nthread=0`` uses every core; ``nthread=1`` steps them one after another on
-    this thread (the sequential reference, bit-identical to any other thread count).
-    ``on_progress`` gets the fraction of the runs' work done, about once per simulated second.
+    ``nthread=0`` uses a thread per core; ``nthread=1`` runs them one after another on this
+    thread (the sequential reference: any thread count gives the same rows). ``on_progress``
+    gets the fraction of runs done as they finish.
     """
-    out: list[RunSummary | None] = [None] * len(scenarios)
-    groups: dict[tuple[float, float, int, str], list[int]] = {}
-    for i, sc in enumerate(scenarios):
-        groups.setdefault(_group_key(sc), []).append(i)
-    done = 0
-    for key, idx in groups.items():
-        if key[3] == "custom":
-            raise ValueError(
-                "a sweep runs ppc or lqr: a module:Class controller runs one by "
-                "one through `segway-mj run`"
-            )
-
-        def report(f: float, done: int = done, size: int = len(idx)) -> None:
-            if on_progress is not None:
-                on_progress((done + f * size) / len(scenarios))
-
-        group = [scenarios[i] for i in idx]
-        for i, summary in zip(idx, _run_group(group, nthread, report), strict=True):
-            out[i] = summary
-        done += len(idx)
-    return [s for s in out if s is not None]
-
-
-def _controller(scenarios: Sequence[Scenario], plants: Sequence[Plant]) -> PPC | LQR:
-    kind = scenarios[0].controller.type
-    if kind == "ppc":
-        return PPC.batch([sc.controller.ppc for sc in scenarios])
-    gains = []
-    for sc, plant in zip(scenarios, plants, strict=True):
-        A, B = plant.linearize(control_period=sc.control_period)
-        gains.append(LQR.design(A, B, sc.controller.lqr).K)
-    return LQR(np.array(gains))
-
-
-def _run_group(
-    scenarios: Sequence[Scenario], nthread: int, report: Callable[[float], None]
-) -> list[RunSummary]:
     n = len(scenarios)
-    first = scenarios[0]
-    dt, hold, steps = first.timestep, first.hold, first.steps
-    plants = [Plant(sc.plant, timestep=dt) for sc in scenarios]
-    controller = _controller(scenarios, plants)
-    controller.reset(control_period=first.control_period)
-    batch = Batch(plants[0].model, nsim=n, nthread=nthread)
-    batch.set_models([p.model for p in plants])
-    batch.reset()
-    qpos, qvel, ctrl = batch.bind("qpos"), batch.bind("qvel"), batch.bind("ctrl")
-    xfrc = batch.bind("xfrc_applied")
-    r = np.array([sc.plant.r for sc in scenarios])
-    ini = [sc.initial for sc in scenarios]
-    th0 = np.array([s.theta for s in ini])
-    x0, v0 = np.array([s.x for s in ini]), np.array([s.v for s in ini])
-    qpos[:] = np.column_stack([x0, th0, x0 / r - th0])
-    qvel[:] = np.column_stack(
-        [v0, [s.theta_dot for s in ini], v0 / r - np.array([s.theta_dot for s in ini])]
-    )
-    batch.forward()
-    tau_max = np.array([sc.plant.tau_max for sc in scenarios])
-    band = np.array([sc.expect.settle_band for sc in scenarios])
-    g = [sc.controller.ppc for sc in scenarios]
-    rho_args = (
-        np.array([x.rho1_0 for x in g]),
-        np.array([x.rho1_inf for x in g]),
-        np.array([x.l1 for x in g]),
-    )
-    chassis = plants[0].chassis_id
-    # Each run's wrench changes, merged into one list of (step, run, wrench).
-    changes: dict[int, list[tuple[int, tuple[float, float, float]]]] = {}
-    for i, sc in enumerate(scenarios):
-        for k, w in _wrench_schedule(sc):
-            changes.setdefault(k, []).append((i, w))
-
-    alive = np.ones(n, bool)
-    failure_time = np.full(n, np.nan)
-    reason = [""] * n
-    first_exit = np.full(n, np.inf)
-    max_ratio = np.zeros(n)
-    max_abs = np.zeros(n)
-    last_outside = np.full(n, -1, np.int64)
-    peak_tau = np.zeros(n)
-    positive = np.zeros(n, bool)  # the sign of the last non-zero N(ζ)
-    seen = np.zeros(n, bool)
-    flips = np.zeros(n, np.int64)
-    final = np.zeros((n, 3))
-    rho0, rho_inf, l1 = rho_args
-    rho_span = rho0 - rho_inf
-    is_ppc = first.controller.type == "ppc"
-    every = hold * max(1, round(1.0 / (dt * hold)))  # progress once per simulated second
-
-    def stop(mask: np.ndarray, t: float, why: str) -> None:
-        for i in np.nonzero(mask)[0]:
-            reason[i] = why
-            failure_time[i] = t
-            final[i] = qpos[i, 0], qvel[i, 0], qpos[i, 1]
-        alive[mask] = False
-        # A stopped run is parked upright at rest: its numbers are kept, its state is not
-        # allowed to blow up the batch.
-        qpos[mask] = 0.0
-        qvel[mask] = 0.0
-        xfrc[mask] = 0.0
-
-    def check_state(k: int) -> None:
-        """Envelope, settle band and fall test on the state at physics step k (every run)."""
-        t = k * dt
-        a = np.abs(qpos[:, 1])
-        ratio = a / (rho_span * np.exp(-l1 * t) + rho_inf)
-        np.maximum(max_ratio, ratio, out=max_ratio)
-        np.maximum(max_abs, a, out=max_abs)
-        if not (ratio < 1.0).all():
-            newly = alive & ~(ratio < 1.0) & (first_exit == np.inf)
-            first_exit[newly] = t
-        last_outside[~(a < band)] = k
-        if not (a < FALL_ANGLE).all():
-            fell = alive & ~(a < FALL_ANGLE)
-            if fell.any():
-                stop(fell, t, "fell")
-
-    for k in range(0, steps, hold):
-        check_state(k)
-        for i, w in changes.get(k, ()):
-            if alive[i]:
-                xfrc[i, chassis, [4, 0, 2]] = w
-        th, thd = qpos[:, 1], qvel[:, 1]
-        u = np.asarray(controller(k * dt, th, thd, th + qpos[:, 2], thd + qvel[:, 2]), float)
-        if not (np.abs(u) < TORQUE_DIVERGED).all():
-            bad = alive & ~(np.abs(u) < TORQUE_DIVERGED)
-            if bad.any():
-                stop(bad, k * dt, "torque_diverged")
-        if not alive.all():  # a stopped run stays parked: no torque
-            u = np.where(alive, u, 0.0)
-        applied = np.clip(u, -tau_max, tau_max)
-        np.maximum(peak_tau, np.abs(applied), out=peak_tau)
-        if is_ppc:
-            nus = controller.internal_values()[9]  # type: ignore[union-attr]
-            nz = alive & (nus != 0)
-            now = nus > 0
-            flips += nz & seen & (now != positive)
-            positive = np.where(nz, now, positive)
-            seen |= nz
-        ctrl[:, 0] = applied
-        if hold == 1:
-            batch.step()
-        else:
-            for j in range(hold):
-                if j:
-                    check_state(k + j)
-                    for i, w in changes.get(k + j, ()):
-                        if alive[i]:
-                            xfrc[i, chassis, [4, 0, 2]] = w
-                batch.step()
-        if not alive.any():
-            break
-        if k % every == 0:
-            report(k / steps)
-    check_state(steps)
-    final[alive] = np.column_stack([qpos[:, 0], qvel[:, 0], qpos[:, 1]])[alive]
-    first_exit[np.isinf(first_exit)] = np.nan
-    out = []
-    for i in range(n):
-        completed = bool(alive[i])
-        last = int(last_outside[i])
-        if not completed or last == steps:
-            settle = math.inf  # as `evaluate.summarize`: never settled inside the run
-        else:
-            settle = (last + 1) * dt if last >= 0 else 0.0
-        kept = bool(np.isnan(first_exit[i]))
-        out.append(
-            RunSummary(
-                status="completed" if completed else "diverged",
-                reason=reason[i] or ("" if kept else "left the rho1 envelope"),
-                failure_time=float(failure_time[i]),
-                envelope_kept=kept,
-                first_violation=float(first_exit[i]),
-                settle_time=float(settle),
-                peak_abs_tau=float(peak_tau[i]),
-                max_abs_theta=float(max_abs[i]),
-                max_theta_over_rho1=float(max_ratio[i]),
-                final_theta=float(final[i, 2]),
-                final_x=float(final[i, 0]),
-                final_v=float(final[i, 1]),
-                diverged=not completed,
-                nussbaum_sign_changes=int(flips[i]) if is_ppc else 0,
-            )
-        )
-    return out
+    if nthread == 1 or n <= 1:
+        out = []
+        for i, sc in enumerate(scenarios):
+            out.append(run_one(sc))
+            if on_progress is not None:
+                on_progress((i + 1) / n)
+        return out
+    cancel = threading.Event()
+    workers = min(n, nthread or os.cpu_count() or 1)
+    pool = ThreadPoolExecutor(workers, thread_name_prefix="segway-mj-run")
+    try:
+        futures = [pool.submit(run_one, sc, cancel) for sc in scenarios]
+        done = 0
+        results = []
+        for f in futures:
+            results.append(f.result())
+            done += 1
+            if on_progress is not None:
+                on_progress(done / n)
+        return results
+    finally:
+        cancel.set()  # on Ctrl-C: the runs in flight stop at their next slice
+        pool.shutdown(wait=True, cancel_futures=True)

@@ -5,9 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
-from segway_mj.sim import STOP_KINDS, RunResult
+from segway_mj.result import STOP_KINDS, RunResult
 
 
 @dataclass(frozen=True)
@@ -40,33 +38,21 @@ class Verdict:
 
 
 def summarize(run: RunResult) -> Summary:
-    sc = run.scenario
-    th, t = run.step_theta, run.step_time
-    ratio = np.abs(th) / run.step_rho1
-    outside = np.nonzero(~(ratio < 1.0))[0]
-    band = np.nonzero(~(np.abs(th) < sc.expect.settle_band))[0]
-    dt = sc.timestep
-    if run.status != "completed" or (len(band) and band[-1] == len(th) - 1):
-        settle = math.inf
-    else:
-        settle = float((band[-1] + 1) * dt) if len(band) else 0.0
-    log = run.log
-    tau = log["tau"]
-    nussbaum = log["nussbaum"]
-    signs = np.sign(nussbaum[np.isfinite(nussbaum) & (nussbaum != 0)])
+    """The run's figures, from the statistics the loop kept on every physics step."""
+    st = run.stats
     return Summary(
         status=run.status,
-        duration=float(t[-1]) if len(t) else 0.0,
-        settle_time=settle,
-        peak_abs_tau=float(np.max(np.abs(tau))) if len(tau) else 0.0,
-        max_abs_theta=float(np.max(np.abs(th))) if len(th) else 0.0,
-        max_theta_over_rho1=float(np.max(ratio)) if len(ratio) else 0.0,
-        first_envelope_exit=float(t[outside[0]]) if len(outside) else None,
-        final_theta=run.final[2],
-        final_x=run.final[0],
-        final_v=run.final[1],
-        final_zeta=float(log["zeta"][-1]) if len(tau) else math.nan,
-        nussbaum_sign_changes=int(np.count_nonzero(np.diff(signs))) if len(signs) else 0,
+        duration=st.duration,
+        settle_time=st.settle_time,
+        peak_abs_tau=st.peak_abs_tau,
+        max_abs_theta=st.max_abs_theta,
+        max_theta_over_rho1=st.max_theta_over_rho1,
+        first_envelope_exit=st.first_envelope_exit,
+        final_theta=st.final_theta,
+        final_x=st.final_x,
+        final_v=st.final_v,
+        final_zeta=run.final_zeta,
+        nussbaum_sign_changes=st.sign_changes,
     )
 
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from segway_mj import scenario as scenario_mod
 from segway_mj.controllers.lqr import LQRWeights
-from segway_mj.controllers.ppc import SCALAR_MATH, law
+from segway_mj.controllers.ppc import ppc_step
 from segway_mj.dynamics import accelerations
 from segway_mj.evaluate import Summary, summarize
 from segway_mj.progress import Progress
@@ -101,13 +101,16 @@ def integrate_eq1(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
     from scipy.integrate import solve_ivp
 
     g = sc.controller.ppc
-    gains, p = g.as_tuple(), sc.plant
+    p = sc.plant
+    gains = np.array([*g.as_tuple(), 0.0])  # h = 0: the law's memory is not stepped here
+    mem, out = np.full(6, np.nan), np.zeros(14)
 
     def rhs(t: float, y: np.ndarray) -> list[float]:
         _, th, thw_d, th_d, mu, zeta = y
-        s = law(gains, t, th, th_d, thw_d, mu, zeta, SCALAR_MATH)
-        a_w, a = accelerations(p, th, th_d, s[11])
-        return [thw_d, th_d, a_w, a, s[12], s[13]]
+        mem[0], mem[1] = mu, zeta
+        tau = ppc_step(t, np.array([th, th_d, 0.0, thw_d]), mem, gains, out)
+        a_w, a = accelerations(p, th, th_d, tau)
+        return [thw_d, th_d, a_w, a, out[12], out[13]]
 
     ini = sc.initial
     y0 = [ini.x / p.r, ini.theta, ini.v / p.r, ini.theta_dot, g.mu0, g.zeta0]

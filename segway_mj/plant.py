@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, lru_cache
 from pathlib import Path
 
 import mujoco
@@ -65,6 +66,14 @@ def load_model(
     return spec.compile()
 
 
+@lru_cache(maxsize=1024)
+def compiled_model(params: PlantParams, timestep: float | None = None) -> mujoco.MjModel:
+    """:func:`load_model`, compiled once per (parameters, timestep) and shared: a model is
+    read-only while runs step it (each run has its own ``MjData``), so a sweep whose runs
+    share a plant compiles it once."""
+    return load_model(params, timestep=timestep)
+
+
 @dataclass(frozen=True)
 class Part:
     """One drawn shape of the model, in its body's frame (what Rerun and Foxglove draw).
@@ -91,7 +100,7 @@ class Plant:
 
     def __init__(self, params: PlantParams | None = None, *, timestep: float | None = None):
         self.params = params or PlantParams()
-        self.model = load_model(self.params, timestep=timestep)
+        self.model = compiled_model(self.params, timestep)
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.chassis_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")
@@ -216,7 +225,9 @@ class Plant:
         Returns ``(A, B)`` for the state (θ, θ', θw, θw') over one control period
         (a whole number of physics steps, torque held): shapes (4, 4), (4, 1).
         """
-        m = self.model
+        # A private copy: the tolerance is changed below, and the shared model may be
+        # stepping in other threads meanwhile.
+        m = copy.copy(self.model)
         d = mujoco.MjData(m)
         mujoco.mj_resetDataKeyframe(m, d, 0)
         mujoco.mj_forward(m, d)
@@ -226,12 +237,8 @@ class Plant:
         # A perturbation of size eps changes the rolling constraint's force by less than the
         # solver's tolerance: warm-started, it stops at once and B comes out as if the wheel
         # were free (or zero). Solving to full iterations gives the true derivative.
-        tolerance = m.opt.tolerance
         m.opt.tolerance = 0.0
-        try:
-            mujoco.mjd_transitionFD(m, d, eps, True, A, B, None, None)
-        finally:
-            m.opt.tolerance = tolerance
+        mujoco.mjd_transitionFD(m, d, eps, True, A, B, None, None)
         # MuJoCo's state is (dq, qvel) = S p with p = (θw, θ, θw', θ'); reduce by least squares.
         T = self.coordinate_map
         S = np.zeros((2 * nv, 4))

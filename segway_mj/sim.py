@@ -3,24 +3,35 @@
 from __future__ import annotations
 
 import math
-from array import array
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
-from segway_mj.controllers import LQR, PPC, Controller, load_controller_class
+from segway_mj.controllers import LQR, PPC, CompiledLaw, Controller, load_controller_class
 from segway_mj.controllers.ppc import rho
+from segway_mj.evaluate import judge, summarize
+from segway_mj.native import kernel as kn
+from segway_mj.native import workspace
+from segway_mj.native.kernel import FALL_ANGLE, TORQUE_DIVERGED
 from segway_mj.plant import Plant
+from segway_mj.result import STOP_KINDS, Event, RunResult
 from segway_mj.scenario import Scenario
 
-# The body lies on the floor at ±90°: a run that gets there has fallen.
-FALL_ANGLE = math.pi / 2
-# A thousand times the largest torque any balancing run here needs: past it the law has
-# diverged, and the next steps would blow the state up (MuJoCo then resets it).
-TORQUE_DIVERGED = 1e6
+__all__ = [
+    "FALL_ANGLE",
+    "STATE_FIELDS",
+    "STATE_UNITS",
+    "STOP_KINDS",
+    "TORQUE_DIVERGED",
+    "ControllerError",
+    "Event",
+    "RunResult",
+    "Sink",
+    "make_controller",
+    "simulate",
+]
 
 STATE_UNITS = {
     "t": "s",
@@ -55,17 +66,8 @@ the rest are the PPC's internals (NaN for a controller that does not report them
 STATE_FIELDS = tuple(STATE_UNITS)
 
 HOOKS = ("callback", "loop")
-STOP_KINDS = ("fell", "torque_diverged", "simulation_unstable", "interrupted", "error")
-ROW = 7  # floats recorded per control step: qpos (3), qvel (3), commanded torque
-
-
-@dataclass(frozen=True)
-class Event:
-    """Something a run reports: ``kind`` is a stable name, ``detail`` a sentence."""
-
-    t: float
-    kind: str
-    detail: str
+# The longest run: 10^5 s is 10^8 physics steps at 1 kHz (about six minutes here).
+MAX_DURATION = 1e5
 
 
 class Sink(Protocol):
@@ -73,7 +75,8 @@ class Sink(Protocol):
 
     ``open`` gets the run's metadata before the first step; ``write`` gets blocks of rows
     (columns of equal length, ``STATE_FIELDS``) at least once per simulated second;
-    ``close`` is called exactly once, in every exit path, with the final status and events.
+    ``close`` is called exactly once, in every exit path, with the final status and events
+    (the run's verdict among them, kind ``verdict``).
     """
 
     def open(self, scenario: Scenario, metadata: dict[str, str]) -> None: ...
@@ -83,35 +86,10 @@ class Sink(Protocol):
     def close(self, status: str, events: Sequence[Event]) -> None: ...
 
 
-@dataclass
-class RunResult:
-    """A finished (or stopped) run: the log per control step and θ per physics step."""
+class ControllerError(RuntimeError):
+    """A controller that raised or returned something that is not a finite torque."""
 
-    scenario: Scenario
-    controller_name: str
-    log: dict[str, np.ndarray]
-    step_time: np.ndarray
-    step_theta: np.ndarray
-    step_rho1: np.ndarray
-    status: str = "completed"
-    events: list[Event] = field(default_factory=list)
-    final: tuple[float, float, float] = (math.nan, math.nan, math.nan)
-    """(x m, v m/s, θ rad) after the last physics step, or where the run stopped."""
-
-    @property
-    def diverged(self) -> bool:
-        return self.status == "diverged"
-
-    @property
-    def stop_event(self) -> Event | None:
-        """What ended the run early (not a mere report such as leaving an envelope)."""
-        return next((e for e in self.events if e.kind in STOP_KINDS), None)
-
-
-class _Diverged(Exception):
-    def __init__(self, t: float, kind: str, detail: str) -> None:
-        super().__init__(detail)
-        self.event = Event(t, kind, detail)
+    log: object = None  # where the run's log was kept, when the caller knows
 
 
 def make_controller(scenario: Scenario, plant: Plant) -> tuple[Controller, str]:
@@ -131,26 +109,6 @@ def make_controller(scenario: Scenario, plant: Plant) -> tuple[Controller, str]:
         raise ControllerLoadError(f"controller {spec.type!r}: [controller.custom]: {exc}") from None
 
 
-def _wrench_schedule(scenario: Scenario) -> list[tuple[int, tuple[float, float, float]]]:
-    """(physics step, (pitch torque, fx, fz)) at every step where the total wrench changes."""
-    dt = scenario.timestep
-    edges = sorted(
-        {
-            0,
-            *(round(d.start / dt) for d in scenario.disturbances),
-            *(round(d.end / dt) for d in scenario.disturbances),
-        }
-    )
-    schedule: list[tuple[int, tuple[float, float, float]]] = []
-    for k in edges:
-        t = k * dt + 0.5 * dt
-        active = [d for d in scenario.disturbances if d.start <= t < d.end]
-        w = (sum(d.torque for d in active), sum(d.fx for d in active), sum(d.fz for d in active))
-        if not schedule or schedule[-1][1] != w:
-            schedule.append((k, w))
-    return schedule
-
-
 def simulate(
     scenario: Scenario,
     *,
@@ -161,18 +119,23 @@ def simulate(
     internals: bool = True,
     plant: Plant | None = None,
     block: float = 1.0,
+    keep_log: bool = True,
 ) -> RunResult:
-    """Run ``scenario`` once and return its log.
+    """Run ``scenario`` once and return its statistics, events and log.
 
-    ``hook="callback"`` installs the controller as MuJoCo's control callback
-    (``mjcb_control``, called inside ``mj_step`` at every physics step); ``"loop"`` calls the
-    same step function from Python before each ``mj_step`` (same state, same result). The
-    torque is held for ``scenario.hold`` physics steps (zero-order hold). The run stops
-    early when the Segway falls (|θ| ≥ 90°) or the torque diverges; Ctrl-C stops it too,
-    after every sink has been closed with status ``interrupted``. ``internals=False`` logs
-    the controller's internal signals as NaN and saves the time of recording them. ``plant``
-    reuses a plant built for this scenario (e.g. the one an LQR was designed on). Sinks get
-    a block of rows every ``block`` simulated seconds (at least once per control period).
+    A controller with a ``compiled()`` law (the built-in ones) runs natively: with
+    ``hook="loop"`` a compiled loop calls the law and ``mj_step`` in turn; with
+    ``"callback"`` MuJoCo itself calls the law inside ``mj_step`` (``mjcb_control``). Any
+    other controller is called from Python at every control period, by the same two
+    hooks. Every path runs the same compiled step body (:mod:`segway_mj.native.kernel`):
+    identical runs. The torque is held for ``scenario.hold`` physics steps. The run stops
+    at the step where the Segway falls (|θ| ≥ 90°), the state stops being finite or MuJoCo
+    resets it, or the torque is non-finite or diverges; Ctrl-C stops it too, after every
+    sink has been closed with status ``interrupted``. ``internals=False`` logs the law's
+    internal signals as NaN. ``plant`` reuses a plant built for this scenario. Sinks get a
+    block of rows every ``block`` simulated seconds (at least once per control period).
+    ``keep_log=False`` keeps no rows in the result (memory stays bounded however long the
+    run): the statistics, events and last row are kept all the same.
     """
     if hook not in HOOKS:
         raise ValueError(f"hook must be one of {HOOKS}, got {hook!r}")
@@ -186,203 +149,330 @@ def simulate(
         name = type(controller).__name__
     try:
         controller.reset(control_period=scenario.control_period)
+        compiled = controller.compiled() if _runs_compiled(controller) else None  # type: ignore[attr-defined]
     except Exception as exc:
         raise ControllerError(f"reset() raised {type(exc).__name__}: {exc}") from exc
-    m, d = plant.model, plant.data
-    dt, hold, n_steps = scenario.timestep, scenario.hold, scenario.steps
-    # Without internals (what `check` needs: θ, τ and the states) the loop records less.
-    internal_names: tuple[str, ...] = (
-        tuple(getattr(controller, "internal_names", ())) if internals else ()
-    )
-    internal_values: Callable[[], tuple[Any, ...]] | None = (
-        getattr(controller, "internal_values", None) if internal_names else None
-    )
+    if compiled is not None and not isinstance(compiled, CompiledLaw):
+        raise ControllerError(f"compiled() returned {compiled!r}, not a CompiledLaw")
+    run = _Run(scenario, plant, controller, compiled, hook, internals, block)
+    opened: list[Sink] = []
+    blocks: list[dict[str, np.ndarray]] = []
 
-    schedule = _wrench_schedule(scenario)
-    chassis = plant.chassis_id
-    motor = plant.motor_id
+    def deliver(columns: dict[str, np.ndarray]) -> None:
+        if keep_log:
+            blocks.append(columns)
+        for s in opened:
+            s.write(columns)
 
-    # Flat float buffers (cheap to append, free to view as numpy): θ per physics step; per
-    # control step qpos (3), qvel (3), commanded torque, and the law's internals.
-    step_theta = array("d")
-    rows = array("d")
-    internal_rows = array("d")
-    width = len(internal_names)
-    qpos_list, qvel_list, ctrl, xfrc = d.qpos.tolist, d.qvel.tolist, d.ctrl, d.xfrc_applied
-    add_theta, add_row, add_torque, add_internals = (
-        step_theta.append,
-        rows.extend,
-        rows.append,
-        internal_rows.extend,
-    )
-    changes = list(schedule)
-    k = 0
-    countdown = 0
-    next_change = changes[0][0]
-    error: BaseException | None = None
-    final = [math.nan, math.nan, math.nan]  # x, v, θ where the run ended
+    status, events = "completed", list[Event]()
+    try:
+        for s in sinks:
+            s.open(scenario, dict(metadata or {}))
+            opened.append(s)
+        run.execute(deliver)
+        status, events = run.outcome()
+    except KeyboardInterrupt:
+        status = "interrupted"
+        events = [run.event_now("interrupted", "stopped by the user (Ctrl-C or a signal)")]
+        raise
+    except BaseException as exc:
+        status = "error"
+        events = [run.event_now("error", f"{type(exc).__name__}: {exc}")]
+        raise
+    finally:
+        # Whatever raised, the rows taken so far reach the sinks and every sink is closed.
+        try:
+            run.drain(deliver)
+        except Exception:  # already failing: the sinks must still be closed
+            if status == "completed":
+                raise
+        finally:
+            result = run.result(name, blocks, status, events)
+            verdict = judge(result, summarize(result))
+            record = [
+                *result.events,
+                Event(
+                    result.stats.duration,
+                    "verdict",
+                    "PASS" if verdict.passed else "FAIL: " + "; ".join(verdict.failures),
+                ),
+            ]
+            for s in opened:
+                s.close(status, record)
+    if run.controller_failure is not None:
+        raise ControllerError(run.controller_failure)
+    return result
 
-    def step(_m: Any = None, _d: Any = None) -> None:
-        """The body of one physics step, before MuJoCo integrates it."""
-        nonlocal k, countdown, next_change
-        q = qpos_list()
-        th = q[1]
-        add_theta(th)
-        if not -FALL_ANGLE < th < FALL_ANGLE:
-            final[:] = q[0], qvel_list()[0], th
-            raise _Diverged(
-                k * dt,
-                "fell",
-                f"|theta| reached {math.degrees(abs(th)):.1f} deg: the Segway fell"
-                if th == th
-                else "theta is NaN",
-            )
-        if k == next_change:
-            wrench = changes.pop(0)[1]
-            xfrc[chassis, 4], xfrc[chassis, 0], xfrc[chassis, 2] = wrench
-            next_change = changes[0][0] if changes else -1
-        if countdown == 0:
-            countdown = hold
+
+class _Run:
+    """One run's plant, law and workspace, and the driver the controller and hook call for."""
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        plant: Plant,
+        controller: Controller,
+        compiled: CompiledLaw | None,
+        hook: str,
+        internals: bool,
+        block: float,
+    ) -> None:
+        self.scenario, self.plant, self.controller = scenario, plant, controller
+        self.compiled, self.hook = compiled, hook
+        names = (
+            compiled.internal_names
+            if compiled is not None
+            else tuple(getattr(controller, "internal_names", ()))
+        )
+        self.names: tuple[str, ...] = tuple(names)
+        self.internals = internals
+        self.law = compiled if compiled is not None else workspace.external(len(self.names))
+        dt, hold = scenario.timestep, scenario.hold
+        self.chunk = hold * max(1, round(block / (dt * hold)))  # physics steps per block
+        m = plant.model
+        self.ws = workspace.build(
+            scenario,
+            self.law,
+            nbody=m.nbody,
+            chassis=plant.chassis_id,
+            row_capacity=self.chunk // hold + 1,
+        )
+        self.controller_failure: str | None = None
+        self.last_row: dict[str, float] = {}
+        self._error: BaseException | None = None
+
+    # ------------------------------------------------------------ drivers
+
+    def execute(self, deliver: Callable[[dict[str, np.ndarray]], None]) -> None:
+        m, d, ws = self.plant.model, self.plant.data, self.ws
+        n_steps = self.scenario.steps
+        step = self._driver()
+        try:
+            done = 0
+            while done < n_steps and ws[kn.STOP] == 0:
+                n = min(self.chunk, n_steps - done)
+                step(n)
+                done = int(ws[kn.K])
+                self.drain(deliver)
+            if ws[kn.STOP] == 0:
+                kn.finish(m._address, d._address, ws)
+        finally:
+            if self.hook == "callback":
+                mujoco.set_mjcb_control(None)
+                d.userdata[0] = 0.0
+
+    def _driver(self) -> Callable[[int], None]:
+        m, d, ws = self.plant.model, self.plant.data, self.ws
+        ma, da = m._address, d._address
+        if self.compiled is not None and self.hook == "loop":
+            law = self.compiled.step
+
+            def native(n: int) -> None:
+                kn.advance(ma, da, ws, law, n)
+
+            return native
+        if self.compiled is not None:
+            if m.nuserdata < 1:
+                raise ValueError("the model needs <size nuserdata='1'/> for the callback hook")
+            cb = kn.callback_for(self.compiled.step)
+            d.userdata[0] = float(ws.ctypes.data)
+            mujoco.set_mjcb_control(cb.ctypes)
+
+            def in_mujoco(n: int) -> None:
+                k0 = int(ws[kn.K])
+                mujoco.mj_step(m, d, nstep=n)
+                self._check_reset(k0 + n)
+
+            return in_mujoco
+        return self._python_driver()
+
+    def _python_driver(self) -> Callable[[int], None]:
+        m, d, ws = self.plant.model, self.plant.data, self.ws
+        ma, da = m._address, d._address
+        hold, dt = self.scenario.hold, self.scenario.timestep
+        out = workspace.view(ws, kn.OUT, kn.N_OUT)
+        qpos, qvel = d.qpos.tolist, d.qvel.tolist
+        controller = self.controller
+        values = getattr(controller, "internal_values", None) if self.names else None
+        width = len(self.names)
+        advance, step_once = kn.advance_held, kn.step_held
+
+        def decide() -> None:
+            """The Python controller's torque for the control step at the current state."""
+            k = int(ws[kn.K])
+            q, v = qpos(), qvel()
+            th = q[1]
+            if not (all(map(math.isfinite, q + v)) and -FALL_ANGLE < th < FALL_ANGLE):
+                ws[kn.EXTERNAL_U] = 0.0  # the compiled step stops the run here and says why
+                return
             t = k * dt
-            v = qvel_list()
             try:
                 u = controller(t, th, v[1], th + q[2], v[1] + v[2])
             except Exception as exc:
                 raise ControllerError(
                     f"at t = {t:.3f} s the controller raised {type(exc).__name__}: {exc}"
                 ) from exc
-            if type(u) is not float:
-                u = _as_torque(u, t)
-            if not -TORQUE_DIVERGED < u < TORQUE_DIVERGED:
-                final[:] = q[0], v[0], th
-                raise _Diverged(
-                    t, "torque_diverged", f"commanded torque {u:.3g} N·m: the law diverged"
+            u = u if type(u) is float else _as_torque(u, t)
+            if not math.isfinite(u):
+                raise ControllerError(
+                    f"at t = {t:.3f} s the controller returned {u!r}, not a finite torque"
                 )
-            ctrl[motor] = u
-            add_row(q)
-            add_row(v)
-            add_torque(u)
-            if internal_values is not None:
-                add_internals(internal_values())
-        countdown -= 1
-        k += 1
+            ws[kn.EXTERNAL_U] = u
+            if values is not None:
+                got = tuple(values())
+                if len(got) != width:
+                    raise ControllerError(
+                        f"internal_values() returned {len(got)} values per call for "
+                        f"{width} internal_names"
+                    )
+                out[:] = got
 
-    def callback(m_: Any, d_: Any) -> None:
-        # Exceptions cannot cross MuJoCo's C loop: park them, zero the torque, re-raise after.
-        nonlocal error
-        if error is not None:
-            ctrl[motor] = 0.0
+        if self.hook == "loop":
+
+            def python_loop(n: int) -> None:
+                for _ in range(n // hold):
+                    if ws[kn.STOP] != 0:
+                        return
+                    decide()
+                    advance(ma, da, ws, hold)
+
+            return python_loop
+
+        def callback(_m: Any, _d: Any) -> None:
+            # Exceptions cannot cross MuJoCo's C loop: park them, zero the torque, re-raise.
+            if self._error is not None or ws[kn.STOP] != 0:
+                d.ctrl[:] = 0.0
+                return
+            try:
+                if ws[kn.COUNTDOWN] == 0:
+                    decide()
+                step_once(ma, da, ws)
+            except BaseException as exc:  # KeyboardInterrupt included
+                self._error = exc
+                d.ctrl[:] = 0.0
+
+        mujoco.set_mjcb_control(callback)
+
+        def python_callback(n: int) -> None:
+            k0 = int(ws[kn.K])
+            mujoco.mj_step(m, d, nstep=n)
+            if self._error is not None:
+                raise self._error
+            self._check_reset(k0 + n)
+
+        return python_callback
+
+    def _check_reset(self, expected: int) -> None:
+        """In the callback hook a reset wipes ``userdata`` (and with it the workspace's
+        address), so the law stops being called: the steps it missed tell when."""
+        ws = self.ws
+        if ws[kn.STOP] == 0 and int(ws[kn.K]) < expected:
+            ws[kn.STOP], ws[kn.STOP_K] = kn.STOP_RESET, ws[kn.K]
+            ws[kn.STOP_VALUE] = self.plant.data.time
+
+    # ------------------------------------------------------------ results
+
+    def drain(self, deliver: Callable[[dict[str, np.ndarray]], None]) -> None:
+        rows = workspace.take_rows(self.ws)
+        if not len(rows):
             return
-        try:
-            step()
-        except BaseException as exc:  # KeyboardInterrupt included
-            error = exc
-            ctrl[motor] = 0.0
+        block = _columns(self.scenario, self.plant, rows, self.names if self.internals else ())
+        self.last_row = {k: float(v[-1]) for k, v in block.items()}
+        deliver(block)
 
-    meta = dict(metadata or {})
-    opened: list[Sink] = []
-    status, events = "completed", []
-    blocks: list[dict[str, np.ndarray]] = []
-    sent_rows = 0
-    chunk = hold * max(1, round(block / (dt * hold)))  # physics steps per block
+    def event_now(self, kind: str, detail: str) -> Event:
+        return Event(int(self.ws[kn.K]) * self.scenario.timestep, kind, detail)
 
-    def flush(upto: int) -> None:
-        nonlocal sent_rows
-        if upto <= sent_rows:
-            return
-        if len(internal_rows) != upto * width:
-            raise ControllerError(
-                f"internal_values() returned {len(internal_rows) / upto:g} values per call for "
-                f"{width} internal_names"
+    def outcome(self) -> tuple[str, list[Event]]:
+        """Status and stop event of a run that ended by itself."""
+        ws, dt = self.ws, self.scenario.timestep
+        why = int(ws[kn.STOP])
+        if why == 0:
+            return "completed", []
+        k, value = int(ws[kn.STOP_K]), float(ws[kn.STOP_VALUE])
+        t = k * dt
+        if why == kn.STOP_FELL:
+            detail = f"|theta| reached {math.degrees(abs(value)):.1f} deg: the Segway fell"
+        elif why == kn.STOP_TORQUE_DIVERGED:
+            detail = f"commanded torque {value:.3g} N·m: the law diverged"
+        elif why == kn.STOP_NONFINITE_TORQUE:
+            detail = f"the controller returned {value!r}, not a finite torque"
+            self.controller_failure = f"at t = {t:.3f} s {detail}"
+            return "error", [Event(t, "torque_not_finite", detail)]
+        elif why == kn.STOP_UNSTABLE:
+            detail = f"a state component reached {value:.3g}: the simulation blew up"
+        else:
+            detail = f"MuJoCo reset the state ({_warnings(self.plant.data)}): it blew up"
+        return "diverged", [Event(t, workspace.STOP_NAMES[why], detail)]
+
+    def result(
+        self,
+        name: str,
+        blocks: list[dict[str, np.ndarray]],
+        status: str,
+        events: list[Event],
+    ) -> RunResult:
+        sc, ws, dt = self.scenario, self.ws, self.scenario.timestep
+        stats = workspace.stats(ws, ended_early=status != "completed")
+        first = int(ws[kn.FIRST_EXIT_K])
+        reported = [*events, *self._law_events()]
+        if first >= 0:
+            g = sc.controller.ppc
+            reported.append(
+                Event(
+                    first * dt,
+                    "rho1_envelope_left",
+                    f"|theta| reached rho1(t) = "
+                    f"{math.degrees(float(rho(g.rho1_0, g.rho1_inf, g.l1, first * dt))):.3g} deg",
+                )
             )
-        block = _columns(
-            scenario,
-            plant,
-            schedule,
-            np.arange(sent_rows, upto) * hold,
-            np.frombuffer(rows, float)[sent_rows * ROW : upto * ROW].reshape(-1, ROW).copy(),
-            np.frombuffer(internal_rows, float)[sent_rows * width : upto * width].reshape(-1, width)
-            if width
-            else None,
-            internal_names,
+        reported.sort(key=lambda e: e.t)
+        log = {
+            k: np.concatenate([b[k] for b in blocks]) if blocks else np.zeros(0)
+            for k in STATE_FIELDS
+        }
+        return RunResult(
+            scenario=sc,
+            controller_name=name,
+            log=log,
+            stats=stats,
+            status=status,
+            events=reported,
+            last_row=self.last_row,
         )
-        sent_rows = upto
-        blocks.append(block)
-        for s in opened:
-            s.write(block)
 
-    try:
-        for s in sinks:
-            s.open(scenario, meta)
-            opened.append(s)
-        done = 0
-        if hook == "callback":
-            mujoco.set_mjcb_control(callback)
-        try:
-            while done < n_steps:
-                n = min(chunk, n_steps - done)
-                if hook == "callback":
-                    mujoco.mj_step(m, d, nstep=n)
-                    if error is not None:
-                        raise error
-                else:
-                    mj_step = mujoco.mj_step
-                    for _ in range(n):
-                        step()
-                        mj_step(m, d)
-                done += n
-                _check_warnings(d, done * dt)
-                flush(len(rows) // ROW)
-        finally:
-            if hook == "callback":
-                mujoco.set_mjcb_control(None)
-        # The state after the last step, so the check sees every physics step's result.
-        step_theta.append(float(d.qpos[1]))
-        final[:] = float(d.qpos[0]), float(d.qvel[0]), float(d.qpos[1])
-    except _Diverged as exc:
-        status, events = "diverged", [exc.event]  # the diverged step itself is not logged
-    except KeyboardInterrupt:
-        status = "interrupted"
-        events = [Event(len(step_theta) * dt, "interrupted", "stopped by the user (Ctrl-C)")]
-        raise
-    except BaseException as exc:
-        status = "error"
-        events = [Event(len(step_theta) * dt, "error", f"{type(exc).__name__}: {exc}")]
-        raise
-    finally:
-        n_rows = len(rows) // ROW
-        del rows[n_rows * ROW :]
-        del internal_rows[n_rows * width :]
-        try:
-            flush(n_rows)
-        finally:
-            events = [*events, *_controller_events(controller)]
-            events.sort(key=lambda e: e.t)
-            for s in opened:
-                s.close(status, events)
-
-    log = {
-        k: np.concatenate([b[k] for b in blocks]) if blocks else np.zeros(0) for k in STATE_FIELDS
-    }
-    step_time = np.arange(len(step_theta)) * dt
-    g = scenario.controller.ppc
-    return RunResult(
-        scenario=scenario,
-        controller_name=name,
-        log=log,
-        step_time=step_time,
-        step_theta=np.array(step_theta),
-        step_rho1=rho(g.rho1_0, g.rho1_inf, g.l1, step_time),
-        status=status,
-        events=events,
-        final=(final[0], final[1], final[2]),
-    )
+    def _law_events(self) -> list[Event]:
+        if self.compiled is not None:
+            report = self.compiled.events
+            if report is None:
+                return []
+            mem = workspace.view(self.ws, kn.MEM, kn.N_MEM).copy()
+            return [Event(float(t), k, d) for t, k, d in report(mem)]
+        return _controller_events(self.controller)
 
 
-class ControllerError(RuntimeError):
-    """A controller that raised or returned something that is not a torque."""
+def _runs_compiled(controller: Any) -> bool:
+    """Whether ``compiled()`` stands for this controller: a class that overrides
+    ``__call__`` below the class that defined ``compiled`` (a subclass of PPC that
+    changes the law) runs its own ``__call__`` from Python."""
+    mro = type(controller).__mro__
+    law = next((c for c in mro if "compiled" in vars(c)), None)
+    call = next((c for c in mro if "__call__" in vars(c)), None)
+    return law is not None and call in law.__mro__
 
-    log: object = None  # where the run's log was kept, when the caller knows
+
+def _warnings(d: mujoco.MjData) -> str:
+    named = [
+        w.name
+        for w in (
+            mujoco.mjtWarning.mjWARN_BADQACC,
+            mujoco.mjtWarning.mjWARN_BADQVEL,
+            mujoco.mjtWarning.mjWARN_BADQPOS,
+            mujoco.mjtWarning.mjWARN_BADCTRL,
+        )
+        if d.warning[w].number
+    ]
+    return ", ".join(named) or "a non-finite acceleration"
 
 
 def _controller_events(controller: Any) -> list[Event]:
@@ -403,35 +493,16 @@ def _as_torque(u: Any, t: float) -> float:
     raise ControllerError(f"at t = {t:.3f} s the controller returned {u!r}, not a torque in N·m")
 
 
-def _check_warnings(d: mujoco.MjData, t: float) -> None:
-    for w in (
-        mujoco.mjtWarning.mjWARN_BADQACC,
-        mujoco.mjtWarning.mjWARN_BADQVEL,
-        mujoco.mjtWarning.mjWARN_BADQPOS,
-        mujoco.mjtWarning.mjWARN_BADCTRL,
-    ):
-        if d.warning[w].number:
-            raise _Diverged(
-                t,
-                "simulation_unstable",
-                f"MuJoCo reported {w.name} (the state blew up and was reset)",
-            )
-
-
 def _columns(
-    scenario: Scenario,
-    plant: Plant,
-    schedule: list[tuple[int, tuple[float, float, float]]],
-    k: np.ndarray,
-    rows: np.ndarray,
-    internals: np.ndarray | None,
-    names: tuple[str, ...],
+    scenario: Scenario, plant: Plant, rows: np.ndarray, names: tuple[str, ...]
 ) -> dict[str, np.ndarray]:
-    """Log columns of the control steps taken at physics steps ``k`` (rows: qpos, qvel, u)."""
-    n = len(k)
+    """Log columns of logged rows (step k, qpos (3), qvel (3), commanded torque, internals)."""
+    n = len(rows)
+    k = rows[:, 0]
     t = k * scenario.timestep  # the very products the loop passed to the controller
-    q, v, tau_cmd = rows[:, 0:3], rows[:, 3:6], rows[:, 6]
+    q, v, tau_cmd = rows[:, 1:4], rows[:, 4:7], rows[:, 7]
     tau_max = scenario.plant.tau_max
+    schedule = workspace.wrench_schedule(scenario)
     starts = np.array([c[0] for c in schedule])
     w = np.array([c[1] for c in schedule])[np.searchsorted(starts, k, side="right") - 1]
     theta = np.ascontiguousarray(q[:, 1])
@@ -456,8 +527,8 @@ def _columns(
     for name in STATE_FIELDS:  # what the plant says comes first; the law fills in the rest
         if name in cols:
             continue
-        if internals is not None and name in names:
-            cols[name] = internals[:, names.index(name)].copy()  # not a view of the buffer
+        if name in names:
+            cols[name] = np.ascontiguousarray(rows[:, 8 + names.index(name)])
         else:
             cols[name] = np.full(n, np.nan)
     return {f: cols[f] for f in STATE_FIELDS}

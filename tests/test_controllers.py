@@ -8,9 +8,26 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from segway_mj.controllers import LQR, PPC, PPCGains, dlqr, law, rho
-from segway_mj.controllers.ppc import Signals
+from segway_mj.controllers import LQR, PPC, PPCGains, dlqr, lqr_step, ppc_step, rho
+from segway_mj.controllers.ppc import MEMORY_SIZE, Signals
+
+STEPS = {"compiled": ppc_step, "py_func": ppc_step.py_func}
+
+
+def law(g, t, x1, x2, wheel_rate, mu, zeta, *, h=0.001, step=ppc_step):
+    """One evaluation of the compiled law (or its source, ``step=ppc_step.py_func``):
+    its signals and the memory after the period."""
+    mem = np.full(MEMORY_SIZE, np.nan)
+    mem[0], mem[1] = mu, zeta
+    out = np.zeros(len(Signals._fields))
+    tau = step(
+        float(t), np.array([x1, x2, 0.0, wheel_rate]), mem, np.array([*g.as_tuple(), h]), out
+    )
+    assert tau == out[11]
+    return Signals._make(out.tolist()), mem
 
 
 def reference_ppc(g: PPCGains, t, x1, x2, wheel_rate, mu, zeta):
@@ -49,10 +66,11 @@ CASES = [
 ]
 
 
+@pytest.mark.parametrize("kind", STEPS)
 @pytest.mark.parametrize(("t", "x1", "x2", "wr", "mu", "zeta"), CASES)
-def test_law_equals_the_equations(t, x1, x2, wr, mu, zeta):
+def test_law_equals_the_equations(t, x1, x2, wr, mu, zeta, kind):
     g = PPCGains()
-    got = Signals._make(law(g, t, x1, x2, wr, mu, zeta))
+    got, _ = law(g, t, x1, x2, wr, mu, zeta, step=STEPS[kind])
     ref = reference_ppc(g, t, x1, x2, wr, mu, zeta)
     for name, value in ref.items():
         assert getattr(got, name) == pytest.approx(value, rel=1e-10, abs=1e-12), name
@@ -82,8 +100,9 @@ def test_states_integrate_once_per_control_period():
     g = PPCGains(zeta0=0.5, mu0=0.2)
     c = PPC(g)
     c.reset(control_period=0.01)
-    s = Signals._make(law(g, 0.0, 0.1, 0.2, 0.7, 0.2, 0.5))
+    s, mem = law(g, 0.0, 0.1, 0.2, 0.7, 0.2, 0.5, h=0.01)
     c(0.0, 0.1, 0.2, 0.0, 0.7)
+    assert (c.mu, c.zeta) == (mem[0], mem[1])
     assert c.mu == pytest.approx(0.2 + 0.01 * s.mu_dot, rel=1e-14)
     assert c.zeta == pytest.approx(0.5 + 0.01 * s.zeta_dot, rel=1e-14)
 
@@ -97,11 +116,11 @@ def test_rho_decays_from_rho0_to_rho_inf():
 
 def test_nussbaum_gain_changes_sign_at_multiples_of_pi():
     zeta = np.array([0.5, math.pi - 0.1, math.pi + 0.1, 2 * math.pi - 0.1, 2 * math.pi + 0.1])
-    n = len(zeta)
-    s = Signals._make(law(PPCGains(), 0.0, np.full(n, 0.1), np.zeros(n), np.zeros(n), 0.0, zeta))
-    assert list(np.sign(s.nussbaum)) == [1, 1, -1, -1, 1]
-    np.testing.assert_allclose(s.nussbaum, np.cosh(zeta) * np.sin(zeta), rtol=1e-14)
-    assert np.all(np.sign(s.tau) == np.sign(s.nussbaum) * np.sign(s.eta))
+    signals = [law(PPCGains(), 0.0, 0.1, 0.0, 0.0, 0.0, z)[0] for z in zeta]
+    nussbaum = np.array([s.nussbaum for s in signals])
+    assert list(np.sign(nussbaum)) == [1, 1, -1, -1, 1]
+    np.testing.assert_allclose(nussbaum, np.cosh(zeta) * np.sin(zeta), rtol=1e-14)
+    assert all(np.sign(s.tau) == np.sign(s.nussbaum) * np.sign(s.eta) for s in signals)
 
 
 def test_the_controllers_implement_the_protocol():
@@ -131,33 +150,55 @@ def test_torque_is_finite_for_any_zeta():
     assert math.isfinite(c(0.0, 0.3, 2.0, 0.0, 0.0))
 
 
-def test_scalar_and_batch_calls_agree():
-    rng = np.random.default_rng(7)
-    n = 16
-    theta = rng.uniform(-0.8, 0.8, n)
-    theta_dot = rng.uniform(-1, 1, n)
-    wheel = rng.uniform(-5, 5, n)
-    wheel_rate = rng.uniform(-3, 3, n)
-    batch = PPC(zeta0=0.3)
-    batch.reset(control_period=0.001)
-    singles = [PPC(zeta0=0.3) for _ in range(n)]
-    for c in singles:
-        c.reset(control_period=0.001)
-    for k in range(50):
-        t = k * 0.001
-        tb = batch(t, theta, theta_dot, wheel, wheel_rate)
-        ts = [
-            c(t, float(a), float(b), float(w), float(r))
-            for c, a, b, w, r in zip(singles, theta, theta_dot, wheel, wheel_rate, strict=True)
-        ]
-        np.testing.assert_allclose(tb, ts, rtol=1e-12, atol=1e-9)
-        theta = theta + 0.001 * theta_dot
-    np.testing.assert_allclose(batch.zeta, [c.zeta for c in singles], rtol=1e-12)
-    lqr = LQR(np.array([-1000.0, -300.0, -20.0, -50.0]))
-    np.testing.assert_allclose(
-        lqr(0.0, theta, theta_dot, wheel, wheel_rate),
-        [lqr(0.0, *map(float, v)) for v in zip(theta, theta_dot, wheel, wheel_rate, strict=True)],
+_finite = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    t=st.floats(0.0, 100.0),
+    s=st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4),
+    mu=_finite,
+    zeta=st.floats(-200.0, 200.0),
+    rho=st.tuples(st.floats(0.05, 20.0), st.floats(0.01, 1.0)),
+    k=st.lists(st.floats(0.0, 1e3), min_size=7, max_size=7),
+)
+def test_compiled_law_equals_its_source_bit_for_bit(t, s, mu, zeta, rho, k):
+    """The compiled law and the same source run by CPython: identical signals and memory,
+    states and gains drawn at random (inside and outside the envelope)."""
+    r0, frac = rho
+    g = PPCGains(
+        rho1_0=r0,
+        rho1_inf=r0 * frac,
+        l1=k[0] / 100,
+        rho2_0=r0 * 2,
+        rho2_inf=r0 * frac,
+        l2=k[1] / 100,
+        k1=k[2],
+        k2=k[3],
+        k_mu=k[4] / 10,
+        gamma1=k[5],
+        gamma2=k[6] / 100,
     )
+    outs = []
+    for step in STEPS.values():
+        mem = np.array([mu, zeta, np.nan, np.nan, np.nan, np.nan])
+        out = np.zeros(len(Signals._fields))
+        tau = step(t, np.array(s), mem, np.array([*g.as_tuple(), 0.001]), out)
+        outs.append((tau, out, mem))
+    (ta, oa, ma), (tb, ob, mb) = outs
+    assert ta == tb or (math.isnan(ta) and math.isnan(tb))
+    np.testing.assert_array_equal(oa, ob)
+    np.testing.assert_array_equal(ma, mb)
+
+
+def test_lqr_law_is_the_lqr():
+    K = np.array([-1000.0, -300.0, -20.0, -50.0])
+    s = np.array([0.1, -0.3, 2.0, 0.7])
+    lqr = LQR(K)
+    expected = lqr(0.0, *map(float, s))
+    assert expected == -(K @ s)
+    for step in (lqr_step, lqr_step.py_func):
+        assert step(0.0, s, np.zeros(0), lqr.compiled().params, np.zeros(0)) == expected
 
 
 def test_importing_the_controllers_does_not_import_mujoco():

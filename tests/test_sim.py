@@ -27,8 +27,8 @@ def test_ci_scenario_keeps_rho1_at_every_physics_step_and_meets_expect(name):
     sc = scenario.load(name)
     run = simulate(sc)
     assert run.status == "completed"
-    assert len(run.step_theta) == sc.steps + 1  # every physics step, and the final state
-    assert np.all(np.abs(run.step_theta) < run.step_rho1)
+    assert run.stats.steps == sc.steps  # every physics step (and the final state) was checked
+    assert run.stats.first_envelope_exit is None and run.stats.max_theta_over_rho1 < 1.0
     verdict = judge(run)
     assert verdict.passed, verdict.failures
     for name_ in STATE_FIELDS:
@@ -65,19 +65,29 @@ def test_the_envelope_check_fails_when_theta_leaves_rho1():
 
 
 def test_envelope_is_checked_between_control_steps():
-    """A spike of one physics step inside a held control period is caught."""
+    """A spike of one physics step inside a held control period is caught: the compiled
+    statistics see every physics step, and the verdict names the step."""
+    from segway_mj.controllers import PPC
+    from segway_mj.controllers.ppc import rho
+    from segway_mj.native import kernel, workspace
+
     sc = short("paper-fig6a", 1.0, "control_period_s=0.005")
     run = simulate(sc)
     assert len(run.log["t"]) == sc.steps // 5
     assert summarize(run).first_envelope_exit is None
-    theta = run.step_theta.copy()
-    k = 502  # not a multiple of the hold of 5
-    theta[k] = 1.01 * run.step_rho1[k]
-    spiked = replace(run, step_theta=theta)
+    ws = workspace.build(sc, PPC().compiled(), nbody=3, chassis=1)
+    g = sc.controller.ppc
+    k_spike = 502  # not a multiple of the hold of 5
+    for k in range(sc.steps + 1):
+        bound = rho(g.rho1_0, g.rho1_inf, g.l1, k * sc.timestep)
+        kernel.observe(ws, k, (1.01 if k == k_spike else 0.5) * bound)
+    ws[kernel.K] = sc.steps
+    spiked = replace(run, stats=workspace.stats(ws))
     assert isinstance(spiked, RunResult)
-    assert summarize(spiked).first_envelope_exit == pytest.approx(k * sc.timestep)
+    assert summarize(spiked).first_envelope_exit == pytest.approx(k_spike * sc.timestep)
+    assert summarize(spiked).max_theta_over_rho1 == pytest.approx(1.01)
     assert any(
-        f"left the rho1 envelope at t = {k * sc.timestep:.3f} s" in f
+        f"left the rho1 envelope at t = {k_spike * sc.timestep:.3f} s" in f
         for f in judge(spiked).failures
     )
 
@@ -105,7 +115,7 @@ def test_callback_and_loop_hooks_give_the_same_run():
     b = simulate(sc, hook="loop")
     for name in STATE_FIELDS:
         np.testing.assert_array_equal(a.log[name], b.log[name], err_msg=name)
-    np.testing.assert_array_equal(a.step_theta, b.step_theta)
+    assert a.stats == b.stats and a.events == b.events
 
 
 def test_the_same_scenario_gives_a_bit_identical_run():

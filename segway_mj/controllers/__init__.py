@@ -1,18 +1,25 @@
 """Balancing controllers: pure numerics, no MuJoCo (the simulation supplies the plant)."""
 
-from segway_mj.controllers.base import Controller, ControllerLoadError, load_controller_class
-from segway_mj.controllers.lqr import LQR, LQRWeights, dlqr
-from segway_mj.controllers.ppc import PPC, PPCGains, law, rho
+from segway_mj.controllers.base import (
+    CompiledLaw,
+    Controller,
+    ControllerLoadError,
+    load_controller_class,
+)
+from segway_mj.controllers.lqr import LQR, LQRWeights, dlqr, lqr_step
+from segway_mj.controllers.ppc import PPC, PPCGains, ppc_step, rho
 
 __all__ = [
     "LQR",
     "PPC",
+    "CompiledLaw",
     "Controller",
     "ControllerLoadError",
     "LQRWeights",
     "PPCGains",
     "dlqr",
-    "law",
     "load_controller_class",
+    "lqr_step",
+    "ppc_step",
     "rho",
 ]

@@ -6,8 +6,17 @@ import importlib
 import importlib.util
 import inspect
 import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numba import types
+
+_A = types.float64[:]
+LAW_SIGNATURE = types.float64(types.float64, _A, _A, _A, _A)
+"""The type of every compiled law: ``step(t, s, mem, p, out) -> tau`` (see CompiledLaw)."""
 
 
 @runtime_checkable
@@ -36,6 +45,8 @@ class Controller(Protocol):
       filled from them; the others are logged as NaN.
     - ``events() -> list[tuple[float, str, str]]``: (time, kind, detail) of what the law
       reports, e.g. leaving its performance envelope.
+    - ``compiled() -> CompiledLaw``: the same law as a numba function; where present, the
+      simulation runs it natively, inside MuJoCo's loop, instead of calling ``__call__``.
     """
 
     def reset(self, *, control_period: float) -> None: ...
@@ -43,6 +54,34 @@ class Controller(Protocol):
     def __call__(
         self, t: Any, theta: Any, theta_dot: Any, wheel_angle: Any, wheel_rate: Any
     ) -> Any: ...
+
+
+@dataclass(frozen=True)
+class CompiledLaw:
+    r"""A law in the form the compiled loop runs without Python.
+
+    ``step(t, s, mem, p, out) -> tau`` must be a numba ``@njit`` function of plain float
+    arithmetic (``math`` functions, no Python objects):
+
+    - ``t``: time since the start of the run, s (float);
+    - ``s``: float64[4], (θ, θ', θw, θw') as in :class:`Controller`;
+    - ``mem``: float64[len(memory)], the law's memory: read it, then overwrite it with the
+      memory after this control period (integrated states, first-event times, ...);
+    - ``p``: float64[len(params)], the law's parameters (never written);
+    - ``out``: float64[len(internal_names)], the internal signals of this evaluation;
+    - returns the commanded torque, N·m.
+
+    ``memory`` is the initial memory (copied per run); ``events(final_memory)`` lists
+    (t, kind, detail) the law recorded; ``sign_changes_of`` names an internal signal whose
+    sign changes are counted (the PPC's Nussbaum gain), or is empty.
+    """
+
+    step: Any
+    params: np.ndarray
+    memory: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    internal_names: tuple[str, ...] = ()
+    events: Callable[[np.ndarray], list[tuple[float, str, str]]] | None = None
+    sign_changes_of: str = ""
 
 
 class ControllerLoadError(ValueError):

@@ -15,7 +15,9 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+from numba import njit
 
+from segway_mj.controllers.base import CompiledLaw
 from segway_mj.errors import ParameterError
 
 
@@ -59,6 +61,12 @@ def dlqr(
     return K, P
 
 
+@njit(cache=True, nogil=True)
+def lqr_step(t, s, mem, p, out):
+    """τ = −K·s with K = ``p`` (the :class:`~segway_mj.controllers.base.CompiledLaw` form)."""
+    return -(p[0] * s[0] + p[1] * s[1] + p[2] * s[2] + p[3] * s[3])
+
+
 class LQR:
     """τ = −K·(θ, θ', θw, θw'); floats or numpy arrays of a batch alike."""
 
@@ -71,6 +79,11 @@ class LQR:
             raise ValueError(f"K must hold 4 finite gains (or n rows of 4), got {K!r}")
         self.K = K
         self._k = [float(k) for k in K] if K.ndim == 1 else [K[:, i].copy() for i in range(4)]
+
+    def compiled(self) -> CompiledLaw:
+        if self.K.ndim != 1:
+            raise ValueError("a compiled LQR holds one gain row")
+        return CompiledLaw(step=lqr_step, params=self.K.copy())
 
     @classmethod
     def design(cls, A: np.ndarray, B: np.ndarray, weights: LQRWeights | None = None) -> LQR:

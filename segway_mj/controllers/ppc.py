@@ -29,12 +29,13 @@ survives; beyond a few hundred, $\cosh$ would overflow a double and the torque b
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 
+from segway_mj.controllers.base import CompiledLaw
 from segway_mj.errors import ParameterError
 
 Z_MAX = 1.0 - 1e-9
@@ -85,7 +86,7 @@ class PPCGains:
                 raise ParameterError(name, f"must be >= 0, got {getattr(self, name)!r}")
 
     def as_tuple(self) -> tuple[float, ...]:
-        """The gains in the order :func:`law` unpacks them (ζ(0), μ(0) excluded)."""
+        """The gains in the order :func:`ppc_step` reads them (ζ(0), μ(0) excluded)."""
         return tuple(float(getattr(self, name)) for name in _GAIN_ORDER)
 
 
@@ -95,7 +96,7 @@ def rho(rho_0: Any, rho_inf: Any, l: Any, t: Any, exp: Any = np.exp) -> Any:
 
 
 class Signals(NamedTuple):
-    """Every signal of the law at one evaluation (floats or arrays)."""
+    """Every signal of the law at one evaluation, in the order :func:`ppc_step` writes them."""
 
     rho1: Any
     rho2: Any
@@ -113,14 +114,6 @@ class Signals(NamedTuple):
     zeta_dot: Any
 
 
-def _clip_scalar(v: float, lo: float, hi: float) -> float:
-    return lo if v < lo else hi if v > hi else v
-
-
-# The same law runs on floats (math, fast for one run) and arrays (numpy, for a batch).
-SCALAR_MATH = (math.exp, math.log, math.cosh, math.sin, math.tanh, _clip_scalar)
-ARRAY_MATH = (np.exp, np.log, np.cosh, np.sin, np.tanh, np.clip)
-
 _GAIN_ORDER = (
     "rho1_0",
     "rho1_inf",
@@ -135,50 +128,91 @@ _GAIN_ORDER = (
     "gamma2",
 )
 
+# The law's memory: μ, ζ, then when and how far |z1| and |z2| first reached 1 (NaN: never).
+MU, ZETA, Z1_LEFT_T, Z1_LEFT, Z2_LEFT_T, Z2_LEFT = range(6)
+MEMORY_SIZE = 6
 
-def law(
-    g: PPCGains | tuple[float, ...],
-    t: Any,
-    theta: Any,
-    theta_dot: Any,
-    wheel_rate: Any,
-    mu: Any,
-    zeta: Any,
-    xp: tuple[Any, ...] = ARRAY_MATH,
-) -> tuple[Any, ...]:
-    """Evaluate the control law once (see the module docstring); no state is changed.
 
-    ``g`` is a :class:`PPCGains` or its ``as_tuple()``; returns the fields of
-    :class:`Signals` in order (``Signals._make(law(...))`` names them).
+@njit(cache=True, nogil=True)
+def _clip(v, bound):
+    return -bound if v < -bound else bound if v > bound else v
+
+
+@njit(cache=True, nogil=True)
+def ppc_step(t, s, mem, p, out):
+    """One control period of the law (module docstring), in the form of every compiled law.
+
+    ``t`` s; ``s`` = (θ, θ', θw, θw') float64[4]; ``mem`` float64[6] (:data:`MU` ...),
+    read, then overwritten with the memory after this period; ``p`` the gains in
+    ``PPCGains.as_tuple()`` order, then the control period h, s; ``out`` float64[14]
+    receives the :class:`Signals`. Returns τ, N·m. Plain arithmetic on floats: numba
+    compiles it, and ``ppc_step.py_func`` is the same source run by CPython.
     """
-    exp, log, cosh, sin, tanh, clip = xp
-    rho1_0, rho1_inf, l1, rho2_0, rho2_inf, l2, k1, k2, k_mu, gamma1, gamma2 = (
-        g.as_tuple() if isinstance(g, PPCGains) else g
-    )
-    rho1 = (rho1_0 - rho1_inf) * exp(-l1 * t) + rho1_inf
-    rho2 = (rho2_0 - rho2_inf) * exp(-l2 * t) + rho2_inf
+    rho1_0, rho1_inf, l1, rho2_0, rho2_inf, l2 = p[0], p[1], p[2], p[3], p[4], p[5]
+    k1, k2, k_mu, gamma1, gamma2 = p[6], p[7], p[8], p[9], p[10]
+    theta, theta_dot, wheel_rate = s[0], s[1], s[3]
+    mu, zeta = mem[MU], mem[ZETA]
+    rho1 = (rho1_0 - rho1_inf) * math.exp(-l1 * t) + rho1_inf
+    rho2 = (rho2_0 - rho2_inf) * math.exp(-l2 * t) + rho2_inf
     z1 = theta / rho1
-    z1c = clip(z1, -Z_MAX, Z_MAX)
-    eps1 = log((1.0 + z1c) / (1.0 - z1c))
+    z1c = _clip(z1, Z_MAX)
+    eps1 = math.log((1.0 + z1c) / (1.0 - z1c))
     alpha = -k1 * eps1 - mu
     z2 = (theta_dot - alpha - mu) / rho2
-    z2c = clip(z2, -Z_MAX, Z_MAX)
-    eps2 = log((1.0 + z2c) / (1.0 - z2c))
+    z2c = _clip(z2, Z_MAX)
+    eps2 = math.log((1.0 + z2c) / (1.0 - z2c))
     # 2 cosh²(ε2/2) = 1 + cosh ε2 = 2/(1 - z2²) for ε2 = ln((1 + z2)/(1 - z2)): exact, cheaper.
     delta2 = 2.0 / (1.0 - z2c * z2c)
     eta = k2 * eps2 + gamma2 * delta2 * eps2 / (2.0 * rho2) + k_mu * mu * rho2 / delta2
-    zc = clip(zeta, -ZETA_MAX, ZETA_MAX)
-    nussbaum = cosh(zc) * sin(zc)
+    zc = _clip(zeta, ZETA_MAX)
+    nussbaum = math.cosh(zc) * math.sin(zc)
     tau = nussbaum * eta
-    mu_dot = -k_mu * mu + gamma1 * tanh(wheel_rate)
+    mu_dot = -k_mu * mu + gamma1 * math.tanh(wheel_rate)
     zeta_dot = delta2 / rho2 * eta * eps2
-    return (rho1, rho2, z1, z2, eps1, eps2, alpha, mu, zeta, nussbaum, eta, tau, mu_dot, zeta_dot)
+    h = p[11]  # the control period
+    mem[MU] = mu + h * mu_dot
+    mem[ZETA] = zeta + h * zeta_dot
+    if not (-1.0 < z1 < 1.0) and mem[Z1_LEFT_T] != mem[Z1_LEFT_T]:
+        mem[Z1_LEFT_T], mem[Z1_LEFT] = t, abs(z1)
+    if not (-1.0 < z2 < 1.0) and mem[Z2_LEFT_T] != mem[Z2_LEFT_T]:
+        mem[Z2_LEFT_T], mem[Z2_LEFT] = t, abs(z2)
+    out[0], out[1], out[2], out[3], out[4], out[5], out[6] = (rho1, rho2, z1, z2, eps1, eps2, alpha)
+    out[7], out[8], out[9], out[10], out[11], out[12], out[13] = (
+        mu,
+        zeta,
+        nussbaum,
+        eta,
+        tau,
+        mu_dot,
+        zeta_dot,
+    )
+    return tau
+
+
+_ppc_py = ppc_step.py_func
+
+
+def ppc_events(mem: np.ndarray) -> list[tuple[float, str, str]]:
+    """The envelope events recorded in the law's final memory."""
+    out = []
+    for which, (ti, zi) in (("z1", (Z1_LEFT_T, Z1_LEFT)), ("z2", (Z2_LEFT_T, Z2_LEFT))):
+        if not math.isnan(mem[ti]):
+            bound = "rho1" if which == "z1" else "rho2"
+            out.append(
+                (
+                    float(mem[ti]),
+                    f"{which}_envelope_left",
+                    f"|{which}| = {float(mem[zi]):.3g} >= 1: left the {bound} envelope",
+                )
+            )
+    return out
 
 
 class PPC:
     """The paper's controller as a stateful object (state: μ, ζ; see the module docstring).
 
-    Works on floats (one run) and on numpy arrays (a batch of runs) alike.
+    Runs :func:`ppc_step`'s source in CPython (``py_func``); :meth:`compiled` hands the
+    compiled law to the simulation, which runs it without Python.
     """
 
     internal_names = Signals._fields
@@ -188,80 +222,56 @@ class PPC:
         self.gains = PPCGains(
             **{**{f.name: getattr(base, f.name) for f in fields(base)}, **overrides}
         )
-        self._g: tuple[Any, ...] = self.gains.as_tuple()
-        self._mu0: Any = self.gains.mu0
-        self._zeta0: Any = self.gains.zeta0
         self.reset(control_period=0.001)
 
-    @classmethod
-    def batch(cls, gains: Sequence[PPCGains]) -> PPC:
-        """One controller for many runs, each with its own gains: every gain, ζ(0) and μ(0)
-        becomes an array over the runs (call it with arrays of the same length)."""
-        c = cls(gains[0])
-        c._g = tuple(np.array([getattr(g, name) for g in gains]) for name in _GAIN_ORDER)
-        c._zeta0 = np.array([g.zeta0 for g in gains])
-        c._mu0 = np.array([g.mu0 for g in gains])
-        c.reset(control_period=c.control_period)
-        return c
+    def _memory0(self) -> np.ndarray:
+        mem = np.full(MEMORY_SIZE, np.nan)
+        mem[MU], mem[ZETA] = self.gains.mu0, self.gains.zeta0
+        return mem
 
     def reset(self, *, control_period: float) -> None:
         if not control_period > 0:
             raise ValueError(f"control_period must be > 0, got {control_period!r}")
         self.control_period = float(control_period)
-        self.mu: Any = self._mu0
-        self.zeta: Any = self._zeta0
-        self._last: tuple[Any, ...] | None = None
-        self._events: list[tuple[float, str, str]] = []
-        self._left = {"z1": False, "z2": False}
+        self._p = np.array([*self.gains.as_tuple(), self.control_period])
+        self._mem = self._memory0()
+        self._out = np.full(len(Signals._fields), np.nan)
+        self._s = np.zeros(4)
+        self._called = False
+
+    @property
+    def mu(self) -> float:
+        return float(self._mem[MU])
+
+    @property
+    def zeta(self) -> float:
+        return float(self._mem[ZETA])
 
     def __call__(
         self, t: Any, theta: Any, theta_dot: Any, wheel_angle: Any, wheel_rate: Any
-    ) -> Any:
-        scalar = type(theta) is float and type(theta_dot) is float
-        s = law(
-            self._g,
-            t,
-            theta,
-            theta_dot,
-            wheel_rate,
-            self.mu,
-            self.zeta,
-            SCALAR_MATH if scalar else ARRAY_MATH,
-        )
-        self._last = s
-        _, _, z1, z2, _, _, _, mu, zeta, _, _, tau, mu_dot, zeta_dot = s
-        h = self.control_period
-        self.mu = mu + h * mu_dot
-        self.zeta = zeta + h * zeta_dot
-        if scalar:
-            if not (-1.0 < z1 < 1.0 and -1.0 < z2 < 1.0):
-                self._check_envelope(t, z1, z2)
-        elif not (np.all(np.abs(z1) < 1.0) and np.all(np.abs(z2) < 1.0)):
-            self._check_envelope(t, z1, z2)
-        return tau
+    ) -> float:
+        s = self._s
+        s[0], s[1], s[2], s[3] = theta, theta_dot, wheel_angle, wheel_rate
+        self._called = True
+        # The same source as the compiled law, run by CPython (a compiled call from Python
+        # costs more than the arithmetic).
+        return float(_ppc_py(float(t), s, self._mem, self._p, self._out))
 
-    def _check_envelope(self, t: Any, z1: Any, z2: Any) -> None:
-        for which, z in (("z1", z1), ("z2", z2)):
-            if not np.all(np.abs(z) < 1.0):
-                self._report(which, t, np.nanmax(np.abs(z)))
-
-    def _report(self, which: str, t: Any, z: Any) -> None:
-        if self._left[which]:
-            return
-        self._left[which] = True
-        bound = "rho1" if which == "z1" else "rho2"
-        self._events.append(
-            (
-                float(np.min(t)),
-                f"{which}_envelope_left",
-                f"|{which}| = {float(np.abs(z)):.3g} >= 1: left the {bound} envelope",
-            )
+    def compiled(self) -> CompiledLaw:
+        """The law, its gains and its initial memory for the compiled loop."""
+        return CompiledLaw(
+            step=ppc_step,
+            params=np.array([*self.gains.as_tuple(), self.control_period]),
+            memory=self._memory0(),
+            internal_names=Signals._fields,
+            events=ppc_events,
+            sign_changes_of="nussbaum",
         )
 
-    def internal_values(self) -> tuple[Any, ...]:
-        if self._last is None:
+    def internal_values(self) -> tuple[float, ...]:
+        if not self._called:
             raise RuntimeError("PPC.internal_values() before the first call")
-        return self._last
+        return tuple(self._out.tolist())
 
     def events(self) -> list[tuple[float, str, str]]:
-        return list(self._events)
+        return ppc_events(self._mem)

@@ -1,0 +1,400 @@
+r"""The closed loop's physics step, compiled: state in, law, torque out, checks and statistics.
+
+Everything one run needs between two ``mj_step`` calls lives in one float64 array, the
+*workspace* (:mod:`segway_mj.native.workspace` lays it out and reads it back): counters, the
+disturbance schedule, the law's parameters and memory, the running statistics the verdict
+needs, and a buffer of logged rows. :func:`control_step` is the body of one physics step;
+it serves three drivers, so every run, whatever drives it, is computed by the same code:
+
+- :func:`advance`, a native loop of ``control_step`` + ``mj_step`` (``hook="loop"``, and the
+  sweeps, whose threads run it with the GIL released);
+- :func:`callback_for`, a ``cfunc`` MuJoCo calls inside ``mj_step`` as ``mjcb_control``
+  (``hook="callback"``), with no Python in between; it finds its workspace through
+  ``userdata[0]``;
+- :func:`advance_held` / :func:`step_held` for Python controllers: the torque the Python
+  controller computed waits in the workspace, and the checks stay native.
+
+A step that finds the Segway fallen, the state non-finite or reset by MuJoCo, or the torque
+non-finite or diverged, records why and at which step, and stops the run there: nothing
+after it is logged as physics.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any
+
+import numpy as np
+from numba import carray, cfunc, njit, types
+from numba.core.errors import NumbaWarning
+
+from segway_mj.controllers.base import LAW_SIGNATURE
+from segway_mj.controllers.lqr import lqr_step
+from segway_mj.controllers.ppc import ppc_step
+from segway_mj.native.mjapi import (
+    CTRL,
+    QPOS,
+    QVEL,
+    TIME,
+    USERDATA,
+    XFRC_APPLIED,
+    as_ptr,
+    mj_getState,
+    mj_setState,
+    mj_step,
+)
+
+# ---------------------------------------------------------------- workspace header slots
+LENGTH = 0  # total length of the workspace
+K = 1  # physics steps taken (the index of the next step)
+COUNTDOWN = 2  # physics steps until the law is evaluated again (0: at this step)
+STOP = 3  # why the run stopped (STOP_*), 0 while it runs
+STOP_K = 4  # the physics step at which it stopped
+STOP_VALUE = 5  # the offending value (θ, a torque), for the message
+DT = 6
+HOLD = 7
+TAU_MAX = 8
+RHO1_0, RHO1_INF, L1, BAND = 9, 10, 11, 12
+MAX_RATIO = 13  # max |θ|/ρ1 over every physics step
+MAX_ABS = 14  # max |θ|
+FIRST_EXIT_K = 15  # first step with |θ| >= ρ1, -1: none
+LAST_OUT_K = 16  # last step with |θ| >= the settle band, -1: none
+PEAK_TAU = 17  # max |applied torque| over logged control steps
+FLIPS = 18  # sign changes of the internal signal at FLIP_INDEX
+LAST_SIGN = 19  # its last non-zero sign (0: none yet)
+FINAL_X, FINAL_V, FINAL_THETA = 20, 21, 22
+NEXT_CHANGE = 23  # index of the next row of the disturbance schedule
+N_CHANGES = 24
+SCHEDULE = 25  # offset of the schedule: rows (step, pitch torque, fx, fz)
+CHASSIS = 26  # body index of the chassis (row of xfrc_applied)
+NBODY = 27
+XFRC = 28  # offset of an nbody x 6 buffer for xfrc_applied
+STATE = 29  # offset of the state buffer: time, qpos (3), qvel (3)
+S4 = 30  # offset of the law's input (θ, θ', θw, θw')
+MEM, N_MEM = 31, 32
+PAR, N_PAR = 33, 34
+OUT, N_OUT = 35, 36
+FLIP_INDEX = 37  # index into OUT whose sign changes are counted, -1: none
+ROWS, ROW_CAP, N_ROWS = 38, 39, 40  # logged rows: offset, capacity (0: log none), count
+U = 41  # the commanded torque of the last control step
+EXTERNAL_U = 42  # the torque a Python controller computed for this control step
+HEADER = 43
+
+ROW_FIXED = 8  # a logged row: step k, qpos (3), qvel (3), commanded torque; then OUT
+
+STOP_FELL, STOP_UNSTABLE, STOP_RESET, STOP_NONFINITE_TORQUE, STOP_TORQUE_DIVERGED = 1, 2, 3, 4, 5
+
+# The body lies on the floor at ±90°: a run that gets there has fallen.
+FALL_ANGLE = math.pi / 2
+# A thousand times the largest torque any balancing run here needs: past it the law has
+# diverged, and the next steps would blow the state up.
+TORQUE_DIVERGED = 1e6
+# MuJoCo's mjMAXVAL: a state component past it makes mj_step warn and reset the data.
+MAX_STATE = 1e10
+
+
+@njit(cache=True, nogil=True)
+def observe(ws: Any, k: int, theta: float) -> None:
+    """Fold the tilt at physics step ``k`` into the envelope and settle-band statistics."""
+    t = k * ws[DT]
+    rho1 = (ws[RHO1_0] - ws[RHO1_INF]) * math.exp(-ws[L1] * t) + ws[RHO1_INF]
+    a = abs(theta)
+    ratio = a / rho1
+    if ratio > ws[MAX_RATIO]:
+        ws[MAX_RATIO] = ratio
+    if a > ws[MAX_ABS]:
+        ws[MAX_ABS] = a
+    if not ratio < 1.0 and ws[FIRST_EXIT_K] < 0:
+        ws[FIRST_EXIT_K] = k
+    if not a < ws[BAND]:
+        ws[LAST_OUT_K] = k
+
+
+@njit(cache=True, nogil=True)
+def _stop(ws: Any, why: int, k: int, value: float, st: Any) -> bool:
+    ws[STOP], ws[STOP_K], ws[STOP_VALUE] = why, k, value
+    ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _apply_disturbances(m: Any, d: Any, ws: Any, k: int) -> None:
+    j = int(ws[NEXT_CHANGE])
+    if j >= int(ws[N_CHANGES]):
+        return
+    row = int(ws[SCHEDULE]) + 4 * j
+    if int(ws[row]) != k:
+        return
+    xo = int(ws[XFRC]) + 6 * int(ws[CHASSIS])
+    ws[xo + 4], ws[xo + 0], ws[xo + 2] = ws[row + 1], ws[row + 2], ws[row + 3]
+    x = ws[int(ws[XFRC]) : int(ws[XFRC]) + 6 * int(ws[NBODY])]
+    mj_setState(m, d, x.ctypes, XFRC_APPLIED)
+    ws[NEXT_CHANGE] = j + 1
+
+
+@njit(cache=True, nogil=True)
+def _count_sign(ws: Any, value: float) -> None:
+    if value == value and value != 0.0:
+        sign = 1.0 if value > 0.0 else -1.0
+        if ws[LAST_SIGN] != 0.0 and sign != ws[LAST_SIGN]:
+            ws[FLIPS] += 1.0
+        ws[LAST_SIGN] = sign
+
+
+@njit(cache=True, nogil=True)
+def _record(ws: Any, k: int, st: Any, u: float) -> None:
+    cap = int(ws[ROW_CAP])
+    n = int(ws[N_ROWS])
+    if n >= cap:
+        return
+    n_out = int(ws[N_OUT])
+    width = ROW_FIXED + n_out
+    r = int(ws[ROWS]) + n * width
+    ws[r] = k
+    for i in range(6):
+        ws[r + 1 + i] = st[1 + i]
+    ws[r + 7] = u
+    o = int(ws[OUT])
+    for i in range(n_out):
+        ws[r + ROW_FIXED + i] = ws[o + i]
+    ws[N_ROWS] = n + 1
+
+
+@njit(cache=True, nogil=True)
+def begin_step(m: Any, d: Any, ws: Any) -> int:
+    """The first half of a physics step: -1 if the run stops here, 1 if the law is due.
+
+    Reads time and state, checks them, folds θ into the statistics and applies the
+    scripted wrench. The caller then evaluates the law (on :func:`law_inputs`) and hands
+    its torque to :func:`end_step`, or calls :func:`end_step` with NaN when none is due.
+    """
+    k = int(ws[K])
+    so = int(ws[STATE])
+    st = ws[so : so + 7]
+    mj_getState(m, d, st.ctypes, TIME | QPOS | QVEL)
+    t = k * ws[DT]
+    if k > 0 and st[0] < 0.5 * t:  # MuJoCo reset the data (time 0): its state blew up
+        _stop(ws, STOP_RESET, k, st[0], st)
+        return -1
+    for i in range(1, 7):
+        if not abs(st[i]) < MAX_STATE:
+            _stop(ws, STOP_UNSTABLE, k, st[i], st)
+            return -1
+    theta = st[2]
+    observe(ws, k, theta)
+    if not abs(theta) < FALL_ANGLE:
+        _stop(ws, STOP_FELL, k, theta, st)
+        return -1
+    _apply_disturbances(m, d, ws, k)
+    if int(ws[COUNTDOWN]) != 0:
+        return 0
+    s = ws[int(ws[S4]) : int(ws[S4]) + 4]
+    s[0], s[1], s[2], s[3] = theta, st[5], theta + st[3], st[5] + st[6]
+    return 1
+
+
+@njit(cache=True, nogil=True)
+def law_inputs(ws: Any) -> tuple[float, Any, Any, Any, Any]:
+    """(t, s, mem, par, out) of the control step at hand: views into the workspace."""
+    return (
+        int(ws[K]) * ws[DT],
+        ws[int(ws[S4]) : int(ws[S4]) + 4],
+        ws[int(ws[MEM]) : int(ws[MEM]) + int(ws[N_MEM])],
+        ws[int(ws[PAR]) : int(ws[PAR]) + int(ws[N_PAR])],
+        ws[int(ws[OUT]) : int(ws[OUT]) + int(ws[N_OUT])],
+    )
+
+
+@njit(cache=True, nogil=True)
+def end_step(m: Any, d: Any, ws: Any, due: int, u: float) -> bool:
+    """The second half: at a control step (``due`` 1) check the law's torque ``u``, write
+    it to ``ctrl`` and log the row; then count the step. False once the run stopped."""
+    k = int(ws[K])
+    countdown = int(ws[COUNTDOWN])
+    if due == 1:
+        so = int(ws[STATE])
+        st = ws[so : so + 7]
+        if u != u or abs(u) == math.inf:
+            return _stop(ws, STOP_NONFINITE_TORQUE, k, u, st)
+        if not abs(u) < TORQUE_DIVERGED:
+            return _stop(ws, STOP_TORQUE_DIVERGED, k, u, st)
+        ws[U] = u
+        c = ws[U : U + 1]
+        mj_setState(m, d, c.ctypes, CTRL)
+        applied = min(max(u, -ws[TAU_MAX]), ws[TAU_MAX])
+        if abs(applied) > ws[PEAK_TAU]:
+            ws[PEAK_TAU] = abs(applied)
+        fi = int(ws[FLIP_INDEX])
+        if fi >= 0:
+            _count_sign(ws, ws[int(ws[OUT]) + fi])
+        _record(ws, k, st, u)
+        countdown = int(ws[HOLD])
+    ws[COUNTDOWN] = countdown - 1
+    ws[K] = k + 1
+    return True
+
+
+@njit(cache=True, nogil=True)
+def control_step(m: Any, d: Any, ws: Any, law: Any) -> bool:
+    """One physics step's control (:func:`begin_step`, ``law``, :func:`end_step`)."""
+    due = begin_step(m, d, ws)
+    if due < 0:
+        return False
+    u = math.nan
+    if due == 1:
+        t, s, mem, par, out = law_inputs(ws)
+        u = law(t, s, mem, par, out)
+    return end_step(m, d, ws, due, u)
+
+
+_WS = types.float64[::1]
+_LAW = types.FunctionType(LAW_SIGNATURE)
+
+
+@njit(types.int64(types.int64, types.int64, _WS, _LAW, types.int64), cache=True, nogil=True)
+def advance(m_address: int, d_address: int, ws: Any, law: Any, nstep: int) -> int:
+    """Run up to ``nstep`` physics steps (law, then ``mj_step``); returns the steps taken.
+
+    ``law`` is any function of :data:`~segway_mj.controllers.base.LAW_SIGNATURE` (a
+    first-class function: this loop is compiled once, for every law)."""
+    m, d = as_ptr(m_address), as_ptr(d_address)
+    for i in range(nstep):
+        if ws[STOP] != 0.0 or not control_step(m, d, ws, law):
+            return i
+        mj_step(m, d)
+    return nstep
+
+
+@njit(cache=True, nogil=True)
+def finish(m_address: int, d_address: int, ws: Any) -> None:
+    """Fold the state after the last physics step into the statistics (a completed run)."""
+    m, d = as_ptr(m_address), as_ptr(d_address)
+    so = int(ws[STATE])
+    st = ws[so : so + 7]
+    mj_getState(m, d, st.ctypes, TIME | QPOS | QVEL)
+    for i in range(1, 7):
+        if not abs(st[i]) < MAX_STATE:
+            _stop(ws, STOP_UNSTABLE, int(ws[K]), st[i], st)
+            return
+    observe(ws, int(ws[K]), st[2])
+    ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]
+
+
+@njit(cache=True, nogil=True)
+def held_step(m: Any, d: Any, ws: Any) -> bool:
+    """:func:`control_step` for a Python controller: its torque waits in ``EXTERNAL_U``."""
+    due = begin_step(m, d, ws)
+    if due < 0:
+        return False
+    return end_step(m, d, ws, due, ws[EXTERNAL_U])
+
+
+@njit(cache=True, nogil=True)
+def advance_held(m_address: int, d_address: int, ws: Any, nstep: int) -> int:
+    """:func:`advance` for a Python controller (whose torque is in ``EXTERNAL_U``)."""
+    m, d = as_ptr(m_address), as_ptr(d_address)
+    for i in range(nstep):
+        if ws[STOP] != 0.0 or not held_step(m, d, ws):
+            return i
+        mj_step(m, d)
+    return nstep
+
+
+@njit(cache=True, nogil=True)
+def step_held(m_address: int, d_address: int, ws: Any) -> bool:
+    """:func:`held_step` alone, for a Python ``mjcb_control`` (no ``mj_step`` here)."""
+    return held_step(as_ptr(m_address), as_ptr(d_address), ws)
+
+
+@njit(cache=True, nogil=True)
+def _zero_ctrl(m: Any, d: Any) -> None:
+    z = np.zeros(1)
+    mj_setState(m, d, z.ctypes, CTRL)
+
+
+@njit(cache=True, nogil=True)
+def callback_workspace(m: Any, d: Any) -> Any:
+    """The workspace whose address is in ``userdata[0]``, or an empty array if none is
+    (MuJoCo reset the data, ``userdata`` with it): the law is then not run."""
+    ud = np.zeros(1)
+    mj_getState(m, d, ud.ctypes, USERDATA)
+    address = np.int64(ud[0])
+    if address == 0:
+        return np.zeros(0)
+    n = np.int64(carray(as_ptr(address), (1,), dtype=np.float64)[0])
+    return carray(as_ptr(address), (n,), dtype=np.float64)
+
+
+_CALLBACK = types.void(types.voidptr, types.voidptr)
+
+
+def _ppc_callback() -> Any:
+    @cfunc(_CALLBACK, cache=True)
+    def ppc_control_callback(m, d):
+        ws = callback_workspace(m, d)
+        if len(ws) == 0 or ws[STOP] != 0.0:
+            _zero_ctrl(m, d)
+            return
+        due = begin_step(m, d, ws)
+        u = math.nan
+        if due == 1:
+            t, s, mem, par, out = law_inputs(ws)
+            u = ppc_step(t, s, mem, par, out)
+        if due < 0 or not end_step(m, d, ws, due, u):
+            _zero_ctrl(m, d)
+
+    return ppc_control_callback
+
+
+def _lqr_callback() -> Any:
+    @cfunc(_CALLBACK, cache=True)
+    def lqr_control_callback(m, d):
+        ws = callback_workspace(m, d)
+        if len(ws) == 0 or ws[STOP] != 0.0:
+            _zero_ctrl(m, d)
+            return
+        due = begin_step(m, d, ws)
+        u = math.nan
+        if due == 1:
+            t, s, mem, par, out = law_inputs(ws)
+            u = lqr_step(t, s, mem, par, out)
+        if due < 0 or not end_step(m, d, ws, due, u):
+            _zero_ctrl(m, d)
+
+    return lqr_control_callback
+
+
+def _any_callback(law: Any) -> Any:
+    # A closure over a law is compiled anew in every process (numba cannot cache it).
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NumbaWarning)
+
+        @cfunc(_CALLBACK)
+        def control_callback(m, d):
+            ws = callback_workspace(m, d)
+            if len(ws) == 0 or ws[STOP] != 0.0:
+                _zero_ctrl(m, d)
+                return
+            due = begin_step(m, d, ws)
+            u = math.nan
+            if due == 1:
+                t, s, mem, par, out = law_inputs(ws)
+                u = law(t, s, mem, par, out)
+            if due < 0 or not end_step(m, d, ws, due, u):
+                _zero_ctrl(m, d)
+
+    return control_callback
+
+
+_callbacks: dict[Any, Any] = {}
+
+
+def callback_for(law: Any) -> Any:
+    """The ``mjcb_control`` cfunc that runs ``law`` (a numba dispatcher); its ``.ctypes`` goes
+    to ``mujoco.set_mjcb_control``. Compiled once per process; the built-in laws' are cached
+    on disk."""
+    if law not in _callbacks:
+        make = {ppc_step: _ppc_callback, lqr_step: _lqr_callback}.get(law)
+        _callbacks[law] = make() if make is not None else _any_callback(law)
+    return _callbacks[law]

@@ -1,0 +1,63 @@
+r"""MuJoCo's public C API, callable from numba-compiled code.
+
+The route, chosen so that no compiled code depends on the layout of ``mjModel`` or
+``mjData``: the ``libmujoco`` that the ``mujoco`` wheel ships (the library its Python
+bindings use, so the very same ``mjcb_control`` global) is loaded into LLVM's symbol table
+with ``llvmlite.binding.load_library_permanently``, and the few functions the loop needs
+are declared as numba ``ExternalFunction``\ s: they resolve by name when a kernel is
+linked, which keeps kernels cacheable on disk (a ctypes function pointer would not).
+
+- ``mj_getState`` / ``mj_setState`` move time, ``qpos``, ``qvel``, ``ctrl``,
+  ``xfrc_applied`` and ``userdata`` between ``mjData`` and a float64 buffer, selected by
+  the :data:`TIME` ... :data:`USERDATA` bits of ``mjtState``.
+- ``mj_step`` advances one physics step (it runs ``mjcb_control`` inside, if one is set).
+- ``mjModel*`` / ``mjData*`` are passed as integers (``MjModel._address``) and turned back
+  into pointers by :func:`as_ptr`; a workspace's address travels the same way, stored in
+  ``userdata[0]`` (addresses are below 2**53 here, so a double holds them exactly).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import llvmlite.binding as llvm
+import mujoco
+from numba import types
+from numba.extending import intrinsic
+
+# mjtState bits (checked against mujoco.mjtState in the tests).
+TIME, QPOS, QVEL, CTRL, XFRC_APPLIED, USERDATA = 1, 2, 4, 64, 256, 4096
+
+
+def library_path() -> Path:
+    """The ``libmujoco.so.*`` (``.dylib``, ``.dll``) inside the installed ``mujoco`` package."""
+    folder = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so.*", "libmujoco*.dylib", "mujoco.dll"):
+        found = sorted(folder.glob(pattern))
+        if found:
+            return found[-1]
+    raise ImportError(f"no MuJoCo shared library in {folder}")
+
+
+llvm.load_library_permanently(os.fspath(library_path()))
+
+_vp = types.voidptr
+_buf = types.CPointer(types.float64)
+mj_getState: Any = types.ExternalFunction("mj_getState", types.void(_vp, _vp, _buf, types.int32))
+mj_setState: Any = types.ExternalFunction("mj_setState", types.void(_vp, _vp, _buf, types.int32))
+mj_step: Any = types.ExternalFunction("mj_step", types.void(_vp, _vp))
+
+
+def _as_ptr(typingctx: Any, address: Any) -> Any:
+    """``void*`` from an integer address (``MjData._address``, ``ndarray.ctypes.data``)."""
+    sig = _vp(types.int64)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.inttoptr(args[0], context.get_value_type(_vp))
+
+    return sig, codegen
+
+
+as_ptr: Any = intrinsic(_as_ptr)

@@ -1,0 +1,145 @@
+"""The workspace of one compiled run: laid out from a scenario and a law, read back after."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from segway_mj.controllers.base import CompiledLaw
+from segway_mj.native import kernel as kn
+from segway_mj.result import RunStats
+from segway_mj.scenario import Scenario
+
+STOP_NAMES = {
+    kn.STOP_FELL: "fell",
+    kn.STOP_UNSTABLE: "simulation_unstable",
+    kn.STOP_RESET: "simulation_unstable",
+    kn.STOP_NONFINITE_TORQUE: "torque_not_finite",
+    kn.STOP_TORQUE_DIVERGED: "torque_diverged",
+}
+
+
+def wrench_schedule(scenario: Scenario) -> list[tuple[int, tuple[float, float, float]]]:
+    """(physics step, (pitch torque, fx, fz)) at every step where the total wrench changes."""
+    dt = scenario.timestep
+    edges = sorted(
+        {
+            0,
+            *(round(d.start / dt) for d in scenario.disturbances),
+            *(round(d.end / dt) for d in scenario.disturbances),
+        }
+    )
+    schedule: list[tuple[int, tuple[float, float, float]]] = []
+    for k in edges:
+        t = k * dt + 0.5 * dt
+        active = [d for d in scenario.disturbances if d.start <= t < d.end]
+        w = (sum(d.torque for d in active), sum(d.fx for d in active), sum(d.fz for d in active))
+        if not schedule or schedule[-1][1] != w:
+            schedule.append((k, w))
+    return schedule
+
+
+def external(n_internals: int) -> CompiledLaw:
+    """The layout a Python controller needs: no law, room for its internal signals (its
+    torque goes in the ``EXTERNAL_U`` slot)."""
+    return CompiledLaw(step=None, params=np.zeros(0), internal_names=("",) * n_internals)
+
+
+def build(
+    scenario: Scenario,
+    law: CompiledLaw,
+    *,
+    nbody: int,
+    chassis: int,
+    row_capacity: int = 0,
+) -> np.ndarray:
+    """A fresh workspace for one run of ``scenario`` under ``law``.
+
+    ``row_capacity``: control steps logged between two reads (0 logs none: statistics only).
+    """
+    schedule = wrench_schedule(scenario)
+    n_mem, n_par, n_out = len(law.memory), len(law.params), len(law.internal_names)
+    sizes = {
+        "schedule": 4 * len(schedule),
+        "xfrc": 6 * nbody,
+        "state": 7,
+        "s4": 4,
+        "mem": n_mem,
+        "par": n_par,
+        "out": n_out,
+        "rows": row_capacity * (kn.ROW_FIXED + n_out),
+    }
+    offsets, at = {}, kn.HEADER
+    for name, size in sizes.items():
+        offsets[name] = at
+        at += size
+    ws = np.zeros(at)
+    g = scenario.controller.ppc  # the envelope every controller is held to
+    ws[kn.LENGTH] = at
+    ws[kn.DT], ws[kn.HOLD] = scenario.timestep, scenario.hold
+    ws[kn.TAU_MAX] = scenario.plant.tau_max
+    ws[kn.RHO1_0], ws[kn.RHO1_INF], ws[kn.L1] = g.rho1_0, g.rho1_inf, g.l1
+    ws[kn.BAND] = scenario.expect.settle_band
+    ws[kn.FIRST_EXIT_K] = ws[kn.LAST_OUT_K] = -1.0
+    ws[kn.FINAL_X] = ws[kn.FINAL_V] = ws[kn.FINAL_THETA] = math.nan
+    ws[kn.N_CHANGES], ws[kn.SCHEDULE] = len(schedule), offsets["schedule"]
+    for j, (k, (torque, fx, fz)) in enumerate(schedule):
+        ws[offsets["schedule"] + 4 * j : offsets["schedule"] + 4 * j + 4] = (k, torque, fx, fz)
+    ws[kn.CHASSIS], ws[kn.NBODY], ws[kn.XFRC] = chassis, nbody, offsets["xfrc"]
+    ws[kn.STATE], ws[kn.S4] = offsets["state"], offsets["s4"]
+    ws[kn.MEM], ws[kn.N_MEM] = offsets["mem"], n_mem
+    ws[offsets["mem"] : offsets["mem"] + n_mem] = law.memory
+    ws[kn.PAR], ws[kn.N_PAR] = offsets["par"], n_par
+    ws[offsets["par"] : offsets["par"] + n_par] = law.params
+    ws[kn.OUT], ws[kn.N_OUT] = offsets["out"], n_out
+    ws[offsets["out"] : offsets["out"] + n_out] = math.nan
+    ws[kn.FLIP_INDEX] = (
+        law.internal_names.index(law.sign_changes_of)
+        if law.sign_changes_of in law.internal_names
+        else -1
+    )
+    ws[kn.ROWS], ws[kn.ROW_CAP] = offsets["rows"], row_capacity
+    return ws
+
+
+def view(ws: np.ndarray, offset_slot: int, size_slot: int) -> np.ndarray:
+    """The region of the workspace a header pair (offset, size) describes (a view)."""
+    at = int(ws[offset_slot])
+    return ws[at : at + int(ws[size_slot])]
+
+
+def take_rows(ws: np.ndarray) -> np.ndarray:
+    """The rows logged since the last call, shape (n, 8 + internals) (a copy); then empties
+    the buffer."""
+    n, width = int(ws[kn.N_ROWS]), kn.ROW_FIXED + int(ws[kn.N_OUT])
+    at = int(ws[kn.ROWS])
+    rows = ws[at : at + n * width].reshape(n, width).copy()
+    ws[kn.N_ROWS] = 0
+    return rows
+
+
+def stats(ws: np.ndarray, *, ended_early: bool = False) -> RunStats:
+    """The statistics the loop kept (``ended_early``: the run was stopped from outside, so
+    it has no settle time either)."""
+    dt = float(ws[kn.DT])
+    stopped = ws[kn.STOP] != 0 or ended_early
+    steps = int(ws[kn.STOP_K]) if ws[kn.STOP] != 0 else int(ws[kn.K])
+    first, last = int(ws[kn.FIRST_EXIT_K]), int(ws[kn.LAST_OUT_K])
+    if stopped or last == steps:
+        settle = math.inf  # never settled inside the run
+    else:
+        settle = (last + 1) * dt if last >= 0 else 0.0
+    return RunStats(
+        steps=steps,
+        duration=steps * dt,
+        max_theta_over_rho1=float(ws[kn.MAX_RATIO]),
+        max_abs_theta=float(ws[kn.MAX_ABS]),
+        first_envelope_exit=first * dt if first >= 0 else None,
+        settle_time=settle,
+        peak_abs_tau=float(ws[kn.PEAK_TAU]),
+        sign_changes=int(ws[kn.FLIPS]),
+        final_x=float(ws[kn.FINAL_X]),
+        final_v=float(ws[kn.FINAL_V]),
+        final_theta=float(ws[kn.FINAL_THETA]),
+    )
