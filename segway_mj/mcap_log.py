@@ -157,6 +157,9 @@ def _frame_transforms(
         FrameTransform(parent_frame_id="chassis", child_frame_id="wheel"),
     )
     body.translation.z = r
+    # The wheel turns about the chassis origin (the axle): a zero translation, sent
+    # explicitly, since a reader fills a missing one with nulls (Rerun's fails to verify).
+    wheel.translation.SetInParent()
     # Every ``every``-th control step of the whole run, whatever the block boundaries.
     step = np.round(block["t"] / period).astype(np.int64)
     pick = step % every == 0

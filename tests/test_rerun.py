@@ -85,7 +85,9 @@ def test_rrd_verifies_and_holds_every_logged_step(fig7a: Path) -> None:
     assert RrdReader(str(rrd)).blueprints()  # the default layout travels with the file
 
 
-def test_mcap_passes_rerun_check_and_converts_to_transforms(fig7a: Path, tmp_path: Path) -> None:
+def test_mcap_passes_rerun_check_and_converts_to_verified_transforms(
+    fig7a: Path, tmp_path: Path
+) -> None:
     mcap = fig7a / "paper-fig7a-ppc.mcap"
     check = subprocess.run(
         [rerun_binary(), "mcap", "check", str(mcap)], capture_output=True, text=True, timeout=120
@@ -112,12 +114,20 @@ def test_mcap_passes_rerun_check_and_converts_to_transforms(fig7a: Path, tmp_pat
         timeout=120,
     )
     assert conv.returncode == 0, conv.stdout + conv.stderr
+    verify = subprocess.run(
+        [rerun_binary(), "rrd", "verify", str(out)], capture_output=True, text=True, timeout=120
+    )
+    assert verify.returncode == 0, verify.stdout + verify.stderr  # every column deserializes
     frames: dict[str, int] = {}
     for chunk in RrdReader(str(out)).stream().filter(content="/tf"):
         rb = chunk.to_record_batch()
         if "Transform3D:child_frame" in rb.schema.names:
-            for v in rb.column("Transform3D:child_frame").to_pylist():
+            children = rb.column("Transform3D:child_frame").to_pylist()
+            moves = rb.column("Transform3D:translation").to_pylist()
+            for v, move in zip(children, moves, strict=True):
                 frames[v[0]] = frames.get(v[0], 0) + 1
+                if v[0] == "wheel":  # the wheel turns about the axle, the chassis origin
+                    assert move == [[0.0, 0.0, 0.0]]
     assert set(frames) == {"chassis", "wheel"}
     assert frames["chassis"] == frames["wheel"] == 17 * 50  # /tf at 50 Hz
 
