@@ -60,12 +60,14 @@ def _build_parser() -> argparse.ArgumentParser:
         p.add_argument(
             "--rerun",
             type=_rerun_mode,
-            metavar="spawn|connect[=URL]",
-            help="stream to a Rerun viewer: start one, or connect to one over gRPC "
-            f"(default URL {DEFAULT_RERUN_URL})",
+            metavar="spawn[=URL]|connect[=URL]",
+            help="stream to a Rerun viewer: start one (listening on 127.0.0.1 only), or "
+            f"connect to one over gRPC (default URL {DEFAULT_RERUN_URL})",
         )
         p.add_argument("--rrd", type=Path, metavar="PATH", help="save a Rerun recording file")
-        p.add_argument("--realtime", action="store_true", help="pace the stream to wall-clock time")
+        p.add_argument(
+            "--realtime", action="store_true", help="pace the --rerun stream to wall-clock time"
+        )
         p.add_argument(
             "--rerun-every",
             type=int,
@@ -224,39 +226,72 @@ DEFAULT_RERUN_URL = "rerun+http://127.0.0.1:9876/proxy"
 
 
 def _rerun_mode(text: str) -> tuple[str, str]:
+    from urllib.parse import urlparse
+
     mode, _, url = text.partition("=")
-    if mode == "spawn" and not url:
-        return ("spawn", DEFAULT_RERUN_URL)
+    if mode == "spawn":
+        url = url or DEFAULT_RERUN_URL
+        if urlparse(url).hostname not in ("127.0.0.1", "localhost"):
+            raise argparse.ArgumentTypeError(
+                f"a spawned viewer listens on 127.0.0.1 only, got {url!r}"
+            )
+        return ("spawn", url)
     if mode == "connect":
         return ("connect", url or DEFAULT_RERUN_URL)
-    raise argparse.ArgumentTypeError(f"expected spawn, connect or connect=URL, got {text!r}")
+    raise argparse.ArgumentTypeError(f"expected spawn[=URL], connect or connect=URL, got {text!r}")
 
 
 def _rerun_sink(args: argparse.Namespace, sc: Scenario, default_rrd: Path) -> Any:
-    """The Rerun sink the flags ask for, or None; a viewer that cannot be had is one warning."""
+    """The Rerun sink the flags ask for, or None if there is nothing to send to.
+
+    Everything is settled before the run: a path that cannot be written is one error line
+    (exit 2); a viewer that cannot be started or reached is one warning (``spawn`` then
+    saves ``default_rrd`` instead), and the run goes on.
+    """
+    if args.realtime and args.rerun is None:
+        raise ScenarioError(
+            "--realtime", "paces a Rerun stream", "add --rerun spawn or --rerun connect[=URL]"
+        )
     if args.rerun is None and args.rrd is None:
         return None
-    from segway_mj.rerun_log import RerunSink, has_display, reachable
+    if args.rerun_every is not None and args.rerun_every < 1:
+        raise ScenarioError("--rerun-every", str(args.rerun_every), "must be >= 1")
+    from segway_mj.rerun_log import RerunSink, display_problem, reachable, spawn_viewer
 
-    rrd, url, spawn = args.rrd, None, False
+    rrd, url = args.rrd, None
+    if rrd is not None:
+        _check_writable(rrd, "--rrd")
+        if rrd.exists() and not rrd.is_file():  # never written over: a folder, a device, a FIFO
+            raise ScenarioError("--rrd", str(rrd), "not a regular file: give a file name")
     if args.rerun is not None:
         mode, target = args.rerun
-        if mode == "spawn" and not has_display():
-            rrd = rrd or default_rrd
-            _warn(
-                f"no display to open a Rerun viewer on; saving {rrd} instead "
-                f"(open it with: rerun {rrd})"
-            )
-        elif mode == "connect" and not reachable(target):
+        if mode == "connect" and not reachable(target):
             _warn(
                 f"no Rerun viewer listening at {target}; running without it (start one with: rerun)"
             )
+        elif mode == "spawn" and not reachable(target):  # else: a viewer already there
+            problem = display_problem()
+            if problem is not None:
+                problem = f"no display to open a Rerun viewer on ({problem})"
+            else:
+                try:
+                    spawn_viewer(target)
+                except RerunUnavailable as exc:
+                    problem = str(exc)
+            if problem is None:
+                url = target
+            elif rrd is not None:
+                _warn(f"{problem}; running without it (the recording still goes to {rrd})")
+            else:
+                rrd = default_rrd
+                _check_writable(rrd, "--rerun spawn")
+                _warn(f"{problem}; saving {rrd} instead (open it with: rerun {rrd})")
         else:
-            url, spawn = target, mode == "spawn"
-    if args.rerun_every is not None and args.rerun_every < 1:
-        raise ScenarioError("--rerun-every", str(args.rerun_every), "must be >= 1")
+            url = target
+    if rrd is None and url is None:
+        return None
     every = args.rerun_every or max(1, round(0.01 / sc.control_period))
-    return RerunSink(rrd=rrd, url=url, spawn=spawn, realtime=args.realtime, every=every)
+    return RerunSink(rrd=rrd, url=url, realtime=args.realtime, every=every, warn=_warn)
 
 
 def _check_writable(path: Path, flag: str, *, folder: bool = False) -> None:
@@ -370,15 +405,22 @@ def _replay(args: argparse.Namespace) -> int:
     )
     run = meta.get("run", {"status": "unknown (recovered: the run record was lost)"})
     events = [Event(**e) for e in json.loads(run.get("events", "[]"))]
-    viewer = _rerun_sink(args, sc, args.log.with_suffix(".rrd"))
-    if viewer is not None and viewer.rrd is None and viewer.url is None:
-        raise ScenarioError("replay", "--rerun", "no viewer to replay into and no --rrd")
-    if viewer is None:
+    if args.rerun is None and args.rrd is None:
         raise ScenarioError(
             "replay",
             "--rerun/--rrd",
             "say where to: --rerun spawn, --rerun connect[=URL] or --rrd OUT.rrd",
         )
+    if args.rrd is None and args.rerun[0] == "connect":
+        from segway_mj.rerun_log import reachable
+
+        if not reachable(args.rerun[1]):  # nothing to replay into: bad input, not a warning
+            raise ScenarioError(
+                "replay", "--rerun", f"no viewer to replay into at {args.rerun[1]} and no --rrd"
+            )
+    viewer = _rerun_sink(args, sc, args.log.with_suffix(".rrd"))
+    if viewer is None:  # the viewer went away since the check
+        raise ScenarioError("replay", "--rerun", "no viewer to replay into and no --rrd")
     viewer.open(sc, {k: v for k, v in params.items() if k != "resolved"})
     n, step = len(cols["t"]), max(1, round((0.05 if args.realtime else 1.0) / sc.control_period))
     try:

@@ -2,14 +2,26 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import re
+import shutil
 import socket
+import subprocess
+import tempfile
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 from urllib.parse import urlparse
+
+# Rerun's Rust core prints its own lines on stderr when a file write or a stream fails; the
+# sink reports each failure once, as a warning of its own. The filter is read once, when
+# rerun is first imported; a RUST_LOG the user set wins.
+os.environ.setdefault("RUST_LOG", "off")
 
 import numpy as np
 import rerun as rr
@@ -63,8 +75,10 @@ PANELS: list[tuple[str, str, list[tuple[str, str, float]], list[list[int]]]] = [
 ]
 
 
-def has_display() -> bool:
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+VIEWER_HOST = "127.0.0.1"  # a spawned viewer listens here only (Rerun's own default: 0.0.0.0)
+VIEWER_START_S = 20.0  # how long a spawned viewer may take to listen
+VIEWER_GRACE_S = 1.0  # it listens before it opens its window: time for that to fail
+FLUSH_TIMEOUT_S = 10.0  # a stream that takes longer to drain one block is treated as lost
 
 
 def reachable(url: str, timeout: float = 0.5) -> bool:
@@ -77,6 +91,122 @@ def reachable(url: str, timeout: float = 0.5) -> bool:
             return True
     except OSError:
         return False
+
+
+def _unix_answers(path: str) -> bool:
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
+        s.settimeout(0.5)
+        try:
+            s.connect(path)
+            return True
+        except OSError:
+            return False
+
+
+def _x_problem(display: str) -> str | None:
+    """Why no X server answers at ``display`` (``[HOST]:N[.S]``), or None if one does."""
+    m = re.fullmatch(r"(?P<host>.*):(?P<n>\d+)(?:\.\d+)?", display)
+    if m is None:
+        return f"DISPLAY={display} is not [HOST]:N"
+    host, n = m["host"], int(m["n"])
+    if host.startswith("/"):  # macOS XQuartz: DISPLAY is the socket's path
+        return None if _unix_answers(display) else f"DISPLAY={display}: no X server there"
+    if host in ("", "unix"):
+        path = f"/tmp/.X11-unix/X{n}"
+        # Linux X servers also listen in the abstract namespace, which Xlib tries first.
+        if _unix_answers("\0" + path) or _unix_answers(path):
+            return None
+        return f"DISPLAY={display}: no X server at {path}"
+    if reachable(f"x11://{host.removeprefix('tcp/')}:{6000 + n}"):
+        return None
+    return f"DISPLAY={display}: no X server at {host}:{6000 + n}"
+
+
+def display_problem(env: Mapping[str, str] | None = None) -> str | None:
+    """Why no window can be opened here, or None if an X server or a Wayland compositor answers.
+
+    Connecting to the display's socket takes a millisecond; a viewer started without one
+    fails only after its own start-up, and Rerun's ``spawn`` then waits for it in vain.
+    """
+    env = os.environ if env is None else env
+    x, wayland = env.get("DISPLAY", ""), env.get("WAYLAND_DISPLAY", "")
+    if not x and not wayland:
+        return "DISPLAY and WAYLAND_DISPLAY are not set"
+    problems = []
+    if wayland:  # the viewer's window library tries Wayland first, then X
+        path = os.path.join(env.get("XDG_RUNTIME_DIR", ""), wayland)  # an absolute name wins
+        if _unix_answers(path):
+            return None
+        problems.append(f"WAYLAND_DISPLAY={wayland}: no compositor at {path}")
+    if x:
+        problem = _x_problem(x)
+        if problem is None:
+            return None
+        problems.append(problem)
+    return "; ".join(problems)
+
+
+def viewer_binary() -> str:
+    """The Rerun viewer's executable: the one in rerun-sdk's wheel, else ``rerun`` on PATH."""
+    try:
+        import rerun_cli
+
+        exe = os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")
+        if os.access(exe, os.X_OK):
+            return exe
+    except ImportError:
+        pass
+    found = shutil.which("rerun")
+    if found is None:
+        raise RerunUnavailable("no Rerun viewer executable (pip install rerun-sdk)")
+    return found
+
+
+def _exit_reason(proc: subprocess.Popen[bytes], log: IO[bytes]) -> str:
+    """The viewer's exit code and its last error line, from the log it wrote."""
+    log.seek(0)
+    lines = re.sub(rb"\x1b\[[0-9;]*m", b"", log.read()).decode(errors="replace").splitlines()
+    errors = [line for line in lines if "error" in line.lower()]
+    last = (errors or lines or ["no output"])[-1].strip()
+    return f"exit code {proc.returncode}: {last[:200]}"
+
+
+def spawn_viewer(url: str, *, timeout: float = VIEWER_START_S) -> subprocess.Popen[bytes]:
+    """Start a Rerun viewer listening on 127.0.0.1 at ``url``'s port; return once it accepts
+    connections and has kept running while it opened its window.
+
+    The viewer runs in a session of its own, so it stays open after the run (and a Ctrl-C of
+    the run does not close it). ``rr.spawn`` cannot be told a bind address (its viewer
+    listens on every interface), hence the executable is started here. Raises
+    ``RerunUnavailable`` with the reason if the viewer exits or never listens.
+    """
+    port = urlparse(url).port or 9876
+    log = tempfile.TemporaryFile()  # the viewer's chatter: read only to say why it failed
+    cmd = [viewer_binary(), "--bind", VIEWER_HOST, "--port", str(port), "--expect-data-soon"]
+    proc = subprocess.Popen(
+        cmd,
+        stdin=subprocess.DEVNULL,
+        stdout=log,
+        stderr=log,
+        env={**os.environ, "RERUN_APP_ONLY": "true"},  # as rr.spawn: no analytics prompt
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + timeout
+    try:
+        while not reachable(url, timeout=0.2):
+            if proc.poll() is not None:
+                raise RerunUnavailable(f"the Rerun viewer exited ({_exit_reason(proc, log)})")
+            if time.monotonic() > deadline:
+                proc.kill()
+                proc.wait()
+                raise RerunUnavailable(f"the Rerun viewer did not listen at {url} in {timeout:g} s")
+            time.sleep(0.05)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=VIEWER_GRACE_S)
+            raise RerunUnavailable(f"the Rerun viewer exited ({_exit_reason(proc, log)})")
+    finally:
+        log.close()  # the viewer keeps its own handle to the (unnamed) file
+    return proc
 
 
 def blueprint(scenario: Scenario) -> rrb.Blueprint:
@@ -119,12 +249,27 @@ def _xyzw(wxyz: Sequence[float]) -> list[float]:
     return [x, y, z, w]
 
 
+@dataclass
+class _Stream:
+    """One recording the sink feeds: a file (written under ``partial``) or a live viewer."""
+
+    rec: Any
+    every: int
+    target: str  # the final file name or the viewer's URL, for messages
+    partial: Path | None = None  # a file's name while it is written; renamed at the end
+
+
 class RerunSink:
     """Sends a run to Rerun: a file (``rrd``), a viewer it starts (``spawn``), or one at ``url``.
 
     Live streams get every ``every``-th row (a viewer cannot show 1 kHz anyway); the file keeps
-    every row. With ``realtime`` the run is paced to wall-clock time. Each series goes out with
-    ``send_columns``, one call per block and entity.
+    every row. With ``realtime`` the run is paced to wall-clock time while a live stream is
+    open. Each series goes out with ``send_columns``, one call per block and entity.
+
+    A failing output never ends the run: a viewer that goes away, or a file that cannot be
+    written (a full disk), is one call of ``warn`` and that output is dropped. The file is
+    written as ``NAME.partial`` and renamed to ``rrd`` only once finished; a dropped one is
+    deleted and ``rrd`` set to None.
     """
 
     def __init__(
@@ -135,13 +280,16 @@ class RerunSink:
         url: str | None = None,
         realtime: bool = False,
         every: int = 1,
+        warn: Callable[[str], None] | None = None,
     ) -> None:
         self.rrd = Path(rrd) if rrd is not None else None
         self.spawn, self.url, self.realtime = spawn, url, realtime
         self.every = max(1, int(every))
+        self.warn = warn or (lambda message: warnings.warn(message, RuntimeWarning, stacklevel=3))
+        self.viewer: subprocess.Popen[bytes] | None = None  # the viewer ``spawn`` started
         self.parts: list[Part] = []
         self.r = 0.0
-        self._streams: list[tuple[Any, int]] = []
+        self._streams: list[_Stream] = []
         self._t: list[np.ndarray] = []
         self._x: list[np.ndarray] = []
         self._theta: list[np.ndarray] = []
@@ -156,57 +304,113 @@ class RerunSink:
         self.parts = list(parts_of(scenario.plant))
         self.r = scenario.plant.r
         recording_id = f"{scenario.name}-{metadata.get('controller', '')}-{time.time_ns()}"
-        if self.rrd is not None:
-            self.rrd.parent.mkdir(parents=True, exist_ok=True)
-            rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-            rec.set_sinks(rr.FileSink(str(self.rrd)))
-            self._streams.append((rec, 1))
         if self.spawn or self.url:
             url = self.url or DEFAULT_URL
-            if self.spawn:
-                if not has_display():
-                    raise RerunUnavailable("no display to open a Rerun viewer on")
-                if not reachable(url):
-                    rr.spawn(port=urlparse(url).port or 9876, connect=False)
-                    deadline = time.monotonic() + 15.0
-                    while not reachable(url) and time.monotonic() < deadline:
-                        time.sleep(0.1)
+            if self.spawn and not reachable(url):
+                problem = display_problem()
+                if problem is not None:
+                    raise RerunUnavailable(f"no display to open a Rerun viewer on ({problem})")
+                self.viewer = spawn_viewer(url)
             if not reachable(url):  # checked first: a gRPC sink to nobody blocks for seconds
                 raise RerunUnavailable(f"no Rerun viewer is listening at {url}")
             live = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-            live.set_sinks(rr.GrpcSink(url))
-            self._streams.append((live, self.every))
-        for rec, _ in self._streams:
-            rec.send_blueprint(blueprint(scenario), make_active=True, make_default=True)
-            self._log_static(rec, scenario, metadata)
+            live.set_sinks(rr.GrpcSink(url))  # this stream's own, not the global recording's
+            self._streams.append(_Stream(live, self.every, url))
+        if self.rrd is not None:
+            partial = self.rrd.with_name(self.rrd.name + ".partial")
+            rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+            stream = _Stream(rec, 1, str(self.rrd), partial)
+            self._streams.append(stream)
+            self._guard(stream, 0.0, rec.set_sinks, rr.FileSink(str(partial)))
+        for stream in list(self._streams):
+            self._guard(stream, 0.0, self._start, stream.rec, scenario, metadata)
         self._t0 = time.monotonic()
 
     def write(self, block: dict[str, np.ndarray]) -> None:
-        if self.realtime:  # wait until the wall clock reaches the block's first sample
-            ahead = float(block["t"][0]) - (time.monotonic() - self._t0)
+        t0 = float(block["t"][0]) if len(block["t"]) else 0.0
+        if self.realtime and any(s.partial is None for s in self._streams):
+            ahead = t0 - (time.monotonic() - self._t0)  # wait for the block's first sample
             if ahead > 0:
                 time.sleep(ahead)
         self._t.append(block["t"])
         self._x.append(block["x"])
         self._theta.append(block["theta"])
-        for rec, every in self._streams:
-            self._send(rec, {k: v[::every] for k, v in block.items()})
+        for stream in list(self._streams):
+            # Flushed per block: a lost viewer or a full disk shows here, not only at the end.
+            self._guard(stream, t0, self._send_block, stream, block)
 
     def close(self, status: str, events: Sequence[Event]) -> None:
-        for rec, _ in self._streams:
-            for e in events:
-                rec.set_time(TIMELINE, duration=e.t)
-                level = EVENT_LEVEL.get(e.kind, "ERROR")
-                rec.log("events", rr.TextLog(f"{e.kind}: {e.detail}", level=level))
-                rec.log("plots/theta/events", rr.Scalars(self._theta_at(e.t)))
-            if self._t:  # the run's last row, or its last event if that came later
-                end = max([float(self._t[-1][-1]), *(e.t for e in events)])
-                rec.set_time(TIMELINE, duration=end)
-            level = "INFO" if status == "completed" else "ERROR"
-            rec.log("events", rr.TextLog(f"run {status}", level=level))
-            rec.flush()
-            rec.disconnect()
+        end = max([float(self._t[-1][-1]) if self._t else 0.0, *(e.t for e in events)])
+        for stream in list(self._streams):
+            if self._guard(stream, end, self._finish, stream.rec, status, events):
+                self._guard(stream, end, self._rename, stream)
         self._streams = []
+
+    # -- failures
+
+    def _guard(self, stream: _Stream, t: float, action: Callable[..., object], *args: Any) -> bool:
+        """``action(*args)`` for ``stream``; if it fails, warn once and drop the stream."""
+        if stream not in self._streams:
+            return False
+        try:
+            action(*args)
+            return True
+        except (RuntimeError, OSError) as exc:
+            self._drop(stream, t, exc)
+            return False
+
+    def _drop(self, stream: _Stream, t: float, exc: BaseException) -> None:
+        self._streams.remove(stream)
+        with contextlib.suppress(Exception):
+            stream.rec.disconnect()
+        if stream.partial is None:
+            reason = str(exc).split(", uri: ")[0]  # Rerun repeats the URL named here
+            self.warn(
+                f"lost the Rerun viewer at {stream.target} at t = {t:.2f} s ({reason}); "
+                "the run goes on without it"
+            )
+            return
+        reason = str(exc)
+        with contextlib.suppress(OSError):
+            fs = os.statvfs(stream.partial.parent)
+            if fs.f_bavail * fs.f_frsize < 1 << 20:  # Rerun's error names only its thread
+                reason = "no space left on device"
+        with contextlib.suppress(OSError):
+            stream.partial.unlink()
+        self.rrd = None
+        self.warn(
+            f"cannot write the Rerun recording {stream.target} at t = {t:.2f} s ({reason}); "
+            "it is not kept, the run goes on without it"
+        )
+
+    # -- what goes out
+
+    def _start(self, rec: Any, scenario: Scenario, metadata: dict[str, str]) -> None:
+        rec.send_blueprint(blueprint(scenario), make_active=True, make_default=True)
+        self._log_static(rec, scenario, metadata)
+
+    def _send_block(self, stream: _Stream, block: dict[str, np.ndarray]) -> None:
+        every = stream.every
+        self._send(stream.rec, {k: v[::every] for k, v in block.items()} if every > 1 else block)
+        stream.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+
+    def _rename(self, stream: _Stream) -> None:
+        # After ``disconnect`` the file is complete: only now does it get its final name.
+        if stream.partial is not None and self.rrd is not None:
+            os.replace(stream.partial, self.rrd)
+
+    def _finish(self, rec: Any, status: str, events: Sequence[Event]) -> None:
+        for e in events:
+            rec.set_time(TIMELINE, duration=e.t)
+            level = EVENT_LEVEL.get(e.kind, "ERROR")
+            rec.log("events", rr.TextLog(f"{e.kind}: {e.detail}", level=level))
+            rec.log("plots/theta/events", rr.Scalars(self._theta_at(e.t)))
+        if self._t:  # the run's last row, or its last event if that came later
+            rec.set_time(TIMELINE, duration=max([float(self._t[-1][-1]), *(e.t for e in events)]))
+        level = "INFO" if status == "completed" else "ERROR"
+        rec.log("events", rr.TextLog(f"run {status}", level=level))
+        rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        rec.disconnect()
 
     # -- helpers
 
