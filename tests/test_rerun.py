@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import re
+import shutil
+import signal
+import socket
 import subprocess
 import sys
 import textwrap
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +25,7 @@ from rerun.chunk import RrdReader
 
 from segway_mj.cli import main
 from segway_mj.mcap_log import STATE_TOPIC, TF_TOPIC, read_log, recover
+from segway_mj.rerun_log import reachable, viewer_binary
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -389,3 +396,359 @@ def test_replay_with_nowhere_to_go_is_bad_input(
     )
     assert code == 2
     assert "no viewer to replay into" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- failure paths
+
+
+def cli_process(*argv: str | Path, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
+    """``segway-mj`` as its own process: its stderr is all the user sees, Rerun's core's too."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "segway_mj.cli", *map(str, argv)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **(env or {})},
+    )
+
+
+def exit_code_of(stdout: str) -> int:
+    """The exit code the summary's verdict calls for."""
+    verdicts = re.findall(r"^  verdict\s+(PASS|FAIL)$", stdout, re.MULTILINE)
+    assert len(verdicts) == 1, stdout
+    return 0 if verdicts[0] == "PASS" else 1
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _address(hex_addr: str) -> tuple[str, int]:
+    host, port = hex_addr.split(":")
+    raw = bytes.fromhex(host)
+    if len(raw) == 4:
+        return socket.inet_ntop(socket.AF_INET, raw[::-1]), int(port, 16)
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4))
+    return socket.inet_ntop(socket.AF_INET6, words), int(port, 16)
+
+
+def sockets(pid: int | None = None) -> list[tuple[str, str, int, str]]:
+    """(protocol, local address, port, state) of every TCP and UDP socket of ``pid`` (or of
+    every process), from /proc/net: what ``ss -ltnup`` shows."""
+    inodes = None
+    if pid is not None:
+        inodes = set()
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            with contextlib.suppress(OSError):
+                m = re.fullmatch(r"socket:\[(\d+)\]", os.readlink(fd))
+                if m:
+                    inodes.add(m[1])
+    out = []
+    for proto in ("tcp", "tcp6", "udp", "udp6"):
+        for line in Path(f"/proc/net/{proto}").read_text().splitlines()[1:]:
+            f = line.split()
+            if inodes is None or f[9] in inodes:
+                out.append((proto, *_address(f[1]), f[3]))
+    return out
+
+
+def listening(pid: int) -> list[tuple[str, str, int]]:
+    """The sockets ``pid`` accepts connections or datagrams on."""
+    tcp_listen, udp_bound = "0A", "07"
+    return [
+        (proto, addr, port)
+        for proto, addr, port, state in sockets(pid)
+        if (proto.startswith("tcp") and state == tcp_listen) or state == udp_bound
+    ]
+
+
+def pid_listening_on(port: int) -> int | None:
+    """The process with a listening TCP socket on ``port``."""
+    inodes = set()
+    for proto in ("tcp", "tcp6"):
+        for line in Path(f"/proc/net/{proto}").read_text().splitlines()[1:]:
+            f = line.split()
+            if f[3] == "0A" and _address(f[1])[1] == port:
+                inodes.add(f"socket:[{f[9]}]")
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        with contextlib.suppress(OSError):
+            if any(os.readlink(fd) in inodes for fd in (proc / "fd").iterdir()):
+                return int(proc.name)
+    return None
+
+
+@contextlib.contextmanager
+def mounted_tmpfs(where: Path, size: str) -> Iterator[Path]:
+    """A real small filesystem at ``where`` (root only)."""
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a tmpfs needs root")
+    where.mkdir()
+    if subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)]
+    ).returncode:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=True)
+
+
+@pytest.mark.parametrize("where", ["existing folder", "under a file", "read-only folder"])
+@pytest.mark.parametrize("command", ["run", "replay"])
+def test_an_rrd_that_cannot_be_written_is_refused_before_any_work(
+    where: str, command: str, fig7a: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with contextlib.ExitStack() as stack:
+        if where == "existing folder":
+            rrd = tmp_path / "folder.rrd"
+            rrd.mkdir()
+        elif where == "under a file":
+            (tmp_path / "file").write_text("", encoding="utf-8")
+            rrd = tmp_path / "file" / "x.rrd"
+        else:
+            ro = stack.enter_context(mounted_tmpfs(tmp_path / "ro", "64k"))
+            subprocess.run(["mount", "-o", "remount,ro", str(ro)], check=True)
+            rrd = ro / "x.rrd"
+        out = tmp_path / "out"
+        if command == "run":
+            argv: list[str | Path] = ["run", "paper-fig6a", "--set", "duration_s=1", "--out", out]
+        else:
+            argv = ["replay", fig7a / "paper-fig7a-ppc.mcap"]
+        assert run_cli(*argv, "--rrd", rrd) == 2
+        err = capsys.readouterr().err.splitlines()
+        assert len(err) == 1 and err[0].startswith(f"segway-mj: error: --rrd: {rrd}: "), err
+        assert not out.exists()  # no log was started
+        assert rrd.is_dir() if where == "existing folder" else not rrd.exists()
+
+
+def test_a_disk_that_fills_during_the_run_costs_the_recording_only(tmp_path: Path) -> None:
+    with mounted_tmpfs(tmp_path / "small", "1m") as small:
+        rrd = small / "run.rrd"
+        proc = cli_process(
+            "run", "paper-fig6a", "--set", "duration_s=4", "--out", tmp_path, "--rrd", rrd
+        )
+        stdout, stderr = proc.communicate(timeout=120)
+        assert proc.returncode == exit_code_of(stdout), stderr
+        err = stderr.splitlines()
+        assert len(err) == 1, stderr  # one warning, nothing from Rerun's core
+        assert err[0].startswith(f"segway-mj: warning: cannot write the Rerun recording {rrd}")
+        assert "no space left on device" in err[0]
+        t = float(re.findall(r"at t = ([\d.]+) s", err[0])[0])
+        assert 0.5 <= t < 4.0  # it filled during the run, not at its start
+        assert list(small.iterdir()) == []  # no half-written recording, under any name
+        assert "rerun recording" not in stdout  # the summary names no file that is not there
+    cols, meta = read_log(tmp_path / "paper-fig6a-ppc.mcap")
+    assert len(cols["t"]) == 4000 and meta["run"]["status"] == "completed"
+
+
+def test_a_recording_gets_its_name_only_when_finished(tmp_path: Path) -> None:
+    """While the run writes it, the file is NAME.partial; a killed run leaves no NAME."""
+    rrd = tmp_path / "run.rrd"
+    proc = cli_process("run", "paper-fig2", "--no-log", "--rrd", rrd)
+    partial = tmp_path / "run.rrd.partial"
+    deadline = time.monotonic() + 60
+    while not (partial.exists() and partial.stat().st_size > 0):
+        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    assert not rrd.exists()
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")  # `rerun --save` writes none
+def test_a_viewer_killed_mid_run_is_one_warning_and_the_run_finishes(tmp_path: Path) -> None:
+    port = free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    receiver = subprocess.Popen(
+        [
+            viewer_binary(),
+            "--bind",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--save",
+            str(tmp_path / "got.rrd"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 30.0
+        while not reachable(url):
+            assert time.monotonic() < deadline, "the receiver did not start"
+            time.sleep(0.1)
+        start = time.monotonic()
+        run = cli_process(
+            "run",
+            "paper-fig6a",
+            "--set",
+            "duration_s=8",
+            "--realtime",
+            "--rerun",
+            f"connect={url}",
+            "--out",
+            tmp_path,
+        )
+        # Streaming, paced to the wall clock: kill the viewer a second into it.
+        while not any(p == port and st == "01" for _, _, p, st in sockets(receiver.pid)):
+            assert time.monotonic() - start < 30.0 and run.poll() is None, "nothing streamed"
+            time.sleep(0.05)
+        time.sleep(1.0)
+        receiver.kill()
+        receiver.wait(timeout=30)
+        stdout, stderr = run.communicate(timeout=120)
+    finally:
+        receiver.kill()
+        receiver.wait(timeout=30)
+    assert run.returncode == exit_code_of(stdout), stderr
+    assert "settle time" in stdout and "log " in stdout  # the whole summary
+    err = stderr.splitlines()
+    assert len(err) == 1, stderr
+    assert err[0].startswith(f"segway-mj: warning: lost the Rerun viewer at {url} at t = ")
+    assert err[0].endswith("the run goes on without it")
+    cols, meta = read_log(tmp_path / "paper-fig6a-ppc.mcap")
+    assert len(cols["t"]) == 8000 and meta["run"]["status"] == "completed"
+    # Unpaced once the viewer was gone: the run did not wait out its 8 simulated seconds.
+    assert time.monotonic() - start < 7.5
+
+
+@pytest.mark.parametrize("display", ["x11", "wayland"])
+def test_spawn_with_an_unusable_display_falls_back_to_a_file_at_once(
+    display: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if display == "x11":
+        n = next(n for n in range(99, 999) if not Path(f"/tmp/.X11-unix/X{n}").exists())
+        monkeypatch.setenv("DISPLAY", f":{n}")  # set, but no X server there
+    else:
+        monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+        monkeypatch.setenv("WAYLAND_DISPLAY", "wayland-0")
+    start = time.monotonic()
+    code = run_cli(
+        "run", "paper-fig6a", "--set", "duration_s=3", "--rerun", "spawn", "--out", tmp_path
+    )
+    assert code == 1  # the run's own verdict
+    assert time.monotonic() - start < 10.0  # not Rerun's spawn waiting for a viewer in vain
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and "no display to open a Rerun viewer on" in err[0], err
+    assert ("no X server at /tmp/.X11-unix/X" if display == "x11" else "no compositor") in err[0]
+    assert f"saving {tmp_path / 'paper-fig6a-ppc.rrd'} instead" in err[0]
+    assert len(series(tmp_path / "paper-fig6a-ppc.rrd", "/plots/theta")[0]) == 3000
+    cols, meta = read_log(tmp_path / "paper-fig6a-ppc.mcap")
+    assert len(cols["t"]) == 3000 and meta["run"]["status"] == "completed"
+
+
+@contextlib.contextmanager
+def xvfb() -> Iterator[str]:
+    """A real X server on a free display number (Debian's xvfb); yields its DISPLAY."""
+    if shutil.which("Xvfb") is None:
+        pytest.skip("needs Xvfb (Debian: xvfb; .ci/run installs it)")
+    server = subprocess.Popen(
+        ["Xvfb", "-displayfd", "1", "-nolisten", "tcp", "-screen", "0", "1280x800x24"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        assert server.stdout is not None
+        number = server.stdout.readline().strip()
+        assert number.isdigit(), "Xvfb did not start"
+        yield f":{number}"
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+
+
+def test_spawn_opens_a_viewer_on_loopback_that_receives_the_run(tmp_path: Path) -> None:
+    from rerun.experimental import ViewerClient
+
+    port = free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
+    viewer = None
+    with xvfb() as display:
+        try:
+            run = cli_process(
+                "run",
+                "paper-fig6a",
+                "--set",
+                "duration_s=3",
+                "--rerun",
+                f"spawn={url}",
+                "--out",
+                tmp_path,
+                env={"DISPLAY": display},
+            )
+            stdout, stderr = run.communicate(timeout=120)
+            viewer = pid_listening_on(port)
+            assert run.returncode == exit_code_of(stdout), stderr
+            assert stderr == ""  # no fallback, no warning, no viewer chatter
+            assert viewer is not None, "no viewer listens at the spawned URL"
+            assert os.path.basename(os.readlink(f"/proc/{viewer}/exe")) == "rerun"
+            assert os.getsid(viewer) != os.getsid(0)  # detached: it outlives the run
+            client = ViewerClient.connect(url)
+            deadline = time.monotonic() + 60.0
+            while True:  # the viewer holds the whole run: sim_time up to its last row
+                ends = [
+                    tl.end
+                    for rec in client.get_state().recordings
+                    if ":segway-mj:" in rec.store_id
+                    for tl in rec.timelines
+                    if tl.name == "sim_time"
+                ]
+                if ends == [2_999_000_000]:
+                    break
+                assert time.monotonic() < deadline, ends
+                time.sleep(0.2)
+            schema = client.get_recording_schema(paths_only=True)
+            assert {"/plots/theta", "/world/track/segway"} <= {
+                e.entity_path for e in schema.entities
+            }
+            exposed = [
+                s for s in listening(viewer) if s[1] not in ("127.0.0.1", "::ffff:127.0.0.1")
+            ]
+            assert listening(viewer) and not exposed, listening(viewer)
+        finally:
+            if viewer is None:
+                viewer = pid_listening_on(port)
+            if viewer is not None:
+                os.kill(viewer, signal.SIGKILL)
+
+
+def test_realtime_without_a_stream_is_bad_input(
+    fig7a: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for argv in (
+        ["run", "paper-fig6a", "--realtime", "--out", tmp_path / "out"],
+        [
+            "run",
+            "paper-fig6a",
+            "--realtime",
+            "--rrd",
+            tmp_path / "x.rrd",
+            "--out",
+            tmp_path / "out",
+        ],
+        ["replay", fig7a / "paper-fig7a-ppc.mcap", "--realtime", "--rrd", tmp_path / "x.rrd"],
+    ):
+        assert run_cli(*argv) == 2
+        err = capsys.readouterr().err.splitlines()
+        assert err == [
+            "segway-mj: error: --realtime: paces a Rerun stream: "
+            "add --rerun spawn or --rerun connect[=URL]"
+        ]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_spawned_viewer_only_listens_on_loopback(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "paper-fig6a", "--rerun", "spawn=rerun+http://0.0.0.0:9876/proxy"])
+    assert exc.value.code == 2
+    assert "listens on 127.0.0.1 only" in capsys.readouterr().err
