@@ -148,9 +148,9 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     sweep.add_argument(
         "--plot",
-        type=Path,
         metavar="MAP.png",
-        help="draw success and settle-time maps over two swept keys",
+        help="draw outcome and settle-time maps over two swept keys (the suffix names the "
+        "format: png, pdf, svg...; a folder gets NAME.png)",
     )
     sweep.add_argument("--x", dest="plot_x", metavar="KEY", help="the map's x axis")
     sweep.add_argument("--y", dest="plot_y", metavar="KEY", help="the map's y axis")
@@ -418,6 +418,8 @@ def _figures(args: argparse.Namespace) -> int:
 def _sweep(args: argparse.Namespace) -> int:
     from segway_mj import sweep as sweep_mod
 
+    if args.cluster is not None:
+        sweep_mod.check_cluster_address(args.cluster)
     spec = sweep_mod.load(args.spec)
     if args.workers < 0:
         raise ScenarioError("--workers", str(args.workers), "must be >= 0")
@@ -429,15 +431,20 @@ def _sweep(args: argparse.Namespace) -> int:
             if k not in spec.axes:
                 raise ScenarioError("--x/--y", k, f"not a swept key ({', '.join(spec.axes)})")
         axes = (args.plot_x, args.plot_y)
+    plot_path = None
     if args.plot is not None:
-        _need_matplotlib("--plot", str(args.plot))
+        _need_matplotlib("--plot", args.plot)
+        plot_path = sweep_mod.plot_path(args.plot, spec.name)
     runs = sweep_mod.scenarios(spec)  # every run validated before anything is written
-    if args.plot is not None and len(set(axes or spec.plot or spec.axes[:2])) < 2:
+    if plot_path is not None and len(set(axes or spec.plot or spec.axes[:2])) < 2:
         raise ScenarioError(spec.source, "plot", "--plot needs two swept keys")
     output = args.output or Path("runs") / f"{spec.name}.parquet"
     _check_writable(output, "-o")
-    if args.plot is not None:
-        _check_writable(args.plot, "--plot")
+    if plot_path is not None:
+        _check_writable(plot_path, "--plot")
+    _, note = sweep_mod.resume_rows(spec, output, runs)  # refuses a file it would cut down
+    if note is not None:
+        _warn(note)
     client = None
     if args.cluster:
         runner, client = sweep_mod.cluster_runner(args.cluster)
@@ -455,9 +462,9 @@ def _sweep(args: argparse.Namespace) -> int:
         + (f", {result['skipped']} already there" if result["skipped"] else "")
         + ")"
     )
-    if args.plot is not None and result["rows"]:
-        sweep_mod.plot(spec, result["rows"], args.plot, axes)
-        print(f"map               {args.plot}")
+    if plot_path is not None and result["rows"]:
+        sweep_mod.plot(spec, result["rows"], plot_path, axes)
+        print(f"map               {plot_path}")
     if result["interrupted"]:
         print(
             "segway-mj: interrupted; the finished runs are kept (run again to resume)",

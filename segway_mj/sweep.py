@@ -8,8 +8,9 @@ import json
 import math
 import multiprocessing as mp
 import os
+import re
 import tomllib
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -19,7 +20,7 @@ import numpy as np
 
 from segway_mj import scenario as scenario_mod
 from segway_mj.batch import RunSummary, simulate_batch
-from segway_mj.scenario import Scenario, ScenarioError
+from segway_mj.scenario import Expect, Scenario, ScenarioError
 
 SWEEP_DIR = scenario_mod.SCENARIO_DIR / "sweeps"
 _TOP = ("name", "description", "base", "controller", "set", "grid", "random", "plot", "chunk")
@@ -262,8 +263,35 @@ def _remote_chunk(chunk: list[Scenario]) -> list[RunSummary]:
     return simulate_batch(chunk, nthread=1)  # a worker's threads are the cluster's to give
 
 
+# The schemes of Dask's comm registry that reach another process (not ``inproc``).
+CLUSTER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+_ADDRESS = re.compile(
+    r"(?:(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*)://)?"
+    r"(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(?P<port>[0-9]{1,5})"
+)
+
+
+def check_cluster_address(address: str) -> str:
+    """``address`` if it has the form of a Dask scheduler's (``tcp://HOST:PORT``, or
+    ``HOST:PORT``, or another of ``CLUSTER_SCHEMES``); else the error naming ``--cluster``.
+
+    Checked before any work: Dask itself only says so (as a ``ValueError``) when it connects.
+    """
+    m = _ADDRESS.fullmatch(address)
+    scheme = (m.group("scheme") or "tcp") if m else ""
+    if m is None or scheme not in CLUSTER_SCHEMES or not 1 <= int(m.group("port")) <= 65535:
+        rule = "expected a Dask scheduler address tcp://HOST:PORT"
+        if m is not None and scheme not in CLUSTER_SCHEMES:
+            rule += f" (schemes: {', '.join(CLUSTER_SCHEMES)}; not {scheme}://)"
+        elif m is not None:
+            rule += " (port 1-65535)"
+        raise ScenarioError("--cluster", address, rule)
+    return address
+
+
 def cluster_runner(address: str, timeout: float = 10.0) -> tuple[Runner, Any]:
     """Chunks of runs as tasks on a Dask distributed scheduler at ``address``."""
+    check_cluster_address(address)
     try:
         from dask.distributed import Client, as_completed
     except ImportError:
@@ -272,7 +300,7 @@ def cluster_runner(address: str, timeout: float = 10.0) -> tuple[Runner, Any]:
         ) from None
     try:
         client = Client(address, timeout=f"{timeout}s")
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: an address Dask refuses
         raise ScenarioError("--cluster", address, f"cannot reach the scheduler ({exc})") from None
 
     def run(
@@ -332,7 +360,135 @@ def row(sweep: Sweep, point: Sequence[Any], sc: Scenario, s: RunSummary) -> dict
     out: dict[str, Any] = {"run_id": run_id(sc)}
     out.update({k: v for k, v in zip(sweep.axes, point, strict=True)})
     out.update(asdict(s))
+    out.update(expect_columns(out, sc.expect))
     return out
+
+
+def expect_failures(s: RunSummary | Mapping[str, Any], expect: Expect) -> list[str]:
+    """What a run misses of its scenario's ``[expect]``, worded as `evaluate.judge` words it
+    (empty: it passes). ``s`` is a run's summary, or a results row holding its fields.
+
+    The same rules as ``judge``, applied to what a sweep keeps of a run: a stopped run fails
+    (and its bounds are not judged: they need a whole run), leaving ρ1 fails when
+    ``inside_rho1``, then every bound that is set. The settle time was measured against
+    ``expect.settle_band`` by the run itself.
+    """
+    r = asdict(s) if isinstance(s, RunSummary) else s
+    failures: list[str] = []
+    stopped = bool(r["diverged"]) or r["status"] != "completed"
+    if stopped:
+        failures.append(f"{r['reason'] or r['status']} at t = {r['failure_time']:.3f} s")
+    if expect.inside_rho1 and not r["envelope_kept"]:
+        failures.append(
+            f"left the rho1 envelope at t = {r['first_violation']:.3f} s "
+            f"(max |theta|/rho1 = {r['max_theta_over_rho1']:.3g})"
+        )
+    if stopped:
+        return failures
+    deg = math.degrees
+    if expect.max_abs_theta is not None and not r["max_abs_theta"] <= expect.max_abs_theta:
+        failures.append(
+            f"max |theta| {deg(r['max_abs_theta']):.2f} deg > {deg(expect.max_abs_theta):.2f} deg"
+        )
+    final_theta = abs(r["final_theta"])
+    if expect.max_final_abs_theta is not None and not final_theta <= expect.max_final_abs_theta:
+        failures.append(
+            f"final |theta| {deg(final_theta):.3f} deg > {deg(expect.max_final_abs_theta):.3f} deg"
+        )
+    if expect.max_peak_abs_tau is not None and not r["peak_abs_tau"] <= expect.max_peak_abs_tau:
+        failures.append(
+            f"peak |tau| {r['peak_abs_tau']:.1f} N·m > {expect.max_peak_abs_tau:.1f} N·m"
+        )
+    if expect.max_settle_time is not None and not r["settle_time"] <= expect.max_settle_time:
+        failures.append(
+            f"settle time {r['settle_time']:.3f} s > {expect.max_settle_time:.3f} s "
+            f"(band {deg(expect.settle_band):.2f} deg)"
+        )
+    if expect.max_final_abs_v is not None and not abs(r["final_v"]) <= expect.max_final_abs_v:
+        failures.append(f"final |v| {abs(r['final_v']):.3f} m/s > {expect.max_final_abs_v:.3f} m/s")
+    return failures
+
+
+def expect_columns(r: Mapping[str, Any], expect: Expect) -> dict[str, Any]:
+    """The columns a results row gets from its scenario's ``[expect]``: ``passes_expect``,
+    ``expect_failures`` (the reasons, ``"; "``-joined) and the ``settle_band`` (rad) its
+    ``settle_time`` was measured against."""
+    failures = expect_failures(r, expect)
+    return {
+        "settle_band": expect.settle_band,
+        "passes_expect": not failures,
+        "expect_failures": "; ".join(failures),
+    }
+
+
+_FAILURE_KIND = re.compile(r"(.*?)(?: at t = | [-\d(]|$)")
+
+
+def failure_kinds(r: Mapping[str, Any]) -> list[str]:
+    """The names of the bounds a row failed ("settle time", "final |v|", "fell"...)."""
+    reasons = r.get("expect_failures") or ""
+    return [_FAILURE_KIND.match(f).group(1) for f in reasons.split("; ") if f]  # type: ignore[union-attr]
+
+
+def resume_rows(
+    sweep: Sweep, output: Path, scs: Sequence[Scenario]
+) -> tuple[list[dict[str, Any]], str | None]:
+    """The rows of ``output`` this sweep resumes from, and a note when its file changed.
+
+    A results file whose rows this sweep would not all keep (its ``set``, grid or base edited
+    under the same name) is refused rather than cut down: a night's runs are never dropped
+    because of an edit. Rows of runs that are still in the sweep (an extended grid, an edited
+    description) are kept and their ``[expect]`` columns recomputed.
+    """
+    if not output.exists():
+        return [], None
+    if not output.is_file():
+        raise ScenarioError(str(output), "output", "not a regular file: give a .parquet file path")
+    previous, meta = read_results(output)
+    old_text = meta.get("segway_mj.sweep", "")
+    other = _sweep_name(old_text)
+    if previous and other not in (None, sweep.name):
+        raise ScenarioError(
+            str(output),
+            "output",
+            f"holds the results of sweep {other!r}, not {sweep.name!r}: choose another -o",
+        )
+    by_id = {run_id(sc): sc for sc in scs}
+    stale = [r for r in previous if r.get("run_id") not in by_id]
+    changed = _changes(old_text, sweep.text)
+    if stale:
+        raise ScenarioError(
+            str(output),
+            "output",
+            f"holds {len(stale)} of {len(previous)} runs that this version of sweep "
+            f"{sweep.name!r} does not have ({changed}); resuming would drop them: "
+            "use another -o, or delete the file to start over",
+        )
+    rows = [{**r, **expect_columns(r, by_id[r["run_id"]].expect)} for r in previous]
+    note = None
+    if previous and old_text != sweep.text:
+        note = (
+            f"{output}: the sweep file changed since it was written ({changed}); "
+            f"its {len(rows)} runs are still in the sweep and are kept"
+        )
+    return rows, note
+
+
+def _changes(old_text: str, new_text: str) -> str:
+    """What differs between two versions of a sweep file, key by key, in a few words."""
+    try:
+        old, new = tomllib.loads(old_text), tomllib.loads(new_text)
+    except tomllib.TOMLDecodeError:
+        return "its file is not readable"
+
+    def short(v: Any) -> str:
+        text = json.dumps(v, ensure_ascii=False)
+        return text if len(text) <= 60 else text[:57] + "..."
+
+    keys = [k for k in _TOP if old.get(k) != new.get(k)]
+    if not keys:
+        return "the runs' scenarios changed: the base scenario file or the package"
+    return "; ".join(f"{k} was {short(old.get(k))}, now {short(new.get(k))}" for k in keys)
 
 
 def run_sweep(
@@ -352,18 +508,7 @@ def run_sweep(
 
     scs = runs if runs is not None else scenarios(sweep)
     ids = [run_id(sc) for sc in scs]
-    rows: list[dict[str, Any]] = []
-    if output.exists():
-        previous, meta = read_results(output)
-        other = _sweep_name(meta.get("segway_mj.sweep", ""))
-        if previous and other not in (None, sweep.name):
-            raise ScenarioError(
-                str(output),
-                "output",
-                f"holds the results of sweep {other!r}, not {sweep.name!r}: choose another -o",
-            )
-        wanted = set(ids)
-        rows = [r for r in previous if r.get("run_id") in wanted]
+    rows, _ = resume_rows(sweep, output, scs)
     done = {r["run_id"] for r in rows}
     todo = [i for i, rid in enumerate(ids) if rid not in done]
     size = chunk_size(sweep, len(todo), workers)  # ``workers``: how many chunks run at once
@@ -411,7 +556,7 @@ def _ordered(rows: list[dict[str, Any]], ids: list[str]) -> list[dict[str, Any]]
     return sorted(rows, key=lambda r: order.get(r["run_id"], len(order)))
 
 
-def outcome(r: dict[str, Any]) -> str:
+def outcome(r: Mapping[str, Any]) -> str:
     """One of balanced, diverged (the run was stopped), left rho1, did not settle."""
     if r["diverged"]:
         return "diverged"
@@ -420,12 +565,35 @@ def outcome(r: dict[str, Any]) -> str:
     return "balanced" if math.isfinite(r["settle_time"]) else "did not settle"
 
 
-def success(r: dict[str, Any]) -> bool:
+def success(r: Mapping[str, Any]) -> bool:
     return outcome(r) == "balanced"
 
 
+def passes(r: Mapping[str, Any]) -> bool:
+    """The run meets its scenario's ``[expect]`` (rows of an old file without the column:
+    unknown, counted as not)."""
+    return bool(r.get("passes_expect", False))
+
+
+# The outcome map's classes, best first: (label, colour).
+MAP_CLASSES = (
+    ("balanced, meets [expect]", "#1e8449"),
+    ("balanced, misses [expect]", "#b8e186"),
+    ("left ρ1 / did not settle", "#f39c12"),
+    ("diverged or fell", "#c0392b"),
+)
+
+
+def map_class(r: Mapping[str, Any]) -> int:
+    """The index in ``MAP_CLASSES`` of a run."""
+    kind = outcome(r)
+    if kind == "balanced":
+        return 0 if passes(r) else 1
+    return 3 if kind == "diverged" else 2
+
+
 def summary_text(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
-    """The table printed after a sweep: outcome counts and the extremes."""
+    """The table printed after a sweep: outcome counts, ``[expect]`` counts, the extremes."""
     n = len(rows)
     ok = [r for r in rows if outcome(r) == "balanced"]
     div = [r for r in rows if outcome(r) == "diverged"]
@@ -435,6 +603,19 @@ def summary_text(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
         f"(diverged or fell), {len(left)} left the envelope, "
         f"{n - len(ok) - len(div) - len(left)} did not settle"
     ]
+    good = sum(passes(r) for r in rows)
+    misses = sum(not passes(r) for r in ok)
+    lines.append(
+        f"  [expect] of {_base_name(sweep.base)}: {good} of {n} runs meet it, "
+        f"{n - good} miss it ({misses} of them balanced)"
+    )
+    kinds: dict[str, int] = {}
+    for r in rows:
+        for k in dict.fromkeys(failure_kinds(r)):
+            kinds[k] = kinds.get(k, 0) + 1
+    if kinds:
+        common = sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0]))
+        lines.append("  missed: " + ", ".join(f"{k} in {c}" for k, c in common))
 
     def where(r: dict[str, Any]) -> str:
         return ", ".join(
@@ -455,11 +636,28 @@ def summary_text(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _base_name(base: str) -> str:
+    return Path(base).stem if base.endswith(".toml") else base
+
+
+def _settle_label(rows: list[dict[str, Any]]) -> str:
+    """The settle-time colorbar's label, with the band the runs were measured against."""
+    bands = {round(math.degrees(r["settle_band"]), 9) for r in rows if "settle_band" in r}
+    if len(bands) == 1:
+        return f"settle time to |θ| < {bands.pop():g}° [s]"
+    return "settle time into each run's settle band [s]"
+
+
 def plot(
     sweep: Sweep, rows: list[dict[str, Any]], path: Path, axes: tuple[str, str] | None = None
 ) -> None:
-    """Success/failure and settle-time heatmaps over two swept keys (one row per value of
-    any other swept key)."""
+    """Outcome and settle-time maps over two swept keys (one row per value of any other
+    swept key), saved to ``path`` in the format its suffix names (default PNG)."""
+    _save(draw_map(sweep, rows, axes), sweep, path)
+
+
+def draw_map(sweep: Sweep, rows: list[dict[str, Any]], axes: tuple[str, str] | None = None) -> Any:
+    """The figure of ``plot``: heatmaps for a grid, scatter plots for random samples."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -475,15 +673,16 @@ def plot(
             shown |= set(group)
     others = [k for k in sweep.axes if k not in shown]
     if not sweep.grid_points:
-        return _scatter(sweep, rows, path, xk, yk)
+        return _scatter(sweep, rows, xk, yk)
     facets = sorted({tuple(r[k] for k in others) for r in rows}, key=str) or [()]
     xs = sorted({r[xk] for r in rows}, key=_sort)
     ys = sorted({r[yk] for r in rows}, key=_sort)
     settled = [r["settle_time"] for r in rows if success(r)]
     vmin, vmax = (min(settled), max(settled)) if settled else (0.0, 1.0)
     fig, grid = plt.subplots(
-        len(facets), 2, figsize=(11, 3.8 * len(facets)), squeeze=False, constrained_layout=True
+        len(facets), 2, figsize=(11, 3.8 * len(facets) + 0.6), squeeze=False, layout="constrained"
     )
+    cmap = ListedColormap([c for _, c in MAP_CLASSES])
     for (ax_ok, ax_settle), facet in zip(grid, facets, strict=True):
         outcome_map = np.full((len(ys), len(xs)), np.nan)
         settle = np.full((len(ys), len(xs)), np.nan)
@@ -491,56 +690,110 @@ def plot(
             if tuple(r[k] for k in others) != facet:
                 continue
             i, j = ys.index(r[yk]), xs.index(r[xk])
-            outcome_map[i, j] = 2 if success(r) else (0 if r["diverged"] else 1)
+            outcome_map[i, j] = map_class(r)
             if success(r):
                 settle[i, j] = r["settle_time"]
-        cmap = ListedColormap(["#c0392b", "#f39c12", "#27ae60"])
-        ax_ok.imshow(outcome_map, origin="lower", cmap=cmap, vmin=0, vmax=2, aspect="auto")
+        ax_ok.imshow(
+            outcome_map,
+            origin="lower",
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=len(MAP_CLASSES) - 0.5,
+            aspect="auto",
+            interpolation="nearest",
+        )
         im = ax_settle.imshow(
             settle, origin="lower", cmap="viridis", aspect="auto", vmin=vmin, vmax=vmax
         )  # one scale across facets: comparable
         if np.isfinite(settle).any():
-            fig.colorbar(im, ax=ax_settle, label="settle time to |θ| < 1° [s]")
+            fig.colorbar(im, ax=ax_settle, label=_settle_label(rows))
         label = ", ".join(f"{k} = {v}" for k, v in zip(others, facet, strict=True))
-        ax_ok.set_title(
-            ("outcome" + (f" — {label}" if label else ""))
-            + "\ngreen: balanced, orange: left ρ1 / no settle, red: diverged",
-            fontsize=9,
+        ax_ok.set_title("outcome" + (f" — {label}" if label else ""), fontsize=9)
+        ax_settle.set_title(
+            "settle time, balanced runs" + (f" — {label}" if label else ""), fontsize=9
         )
-        ax_settle.set_title("settle time" + (f" — {label}" if label else ""), fontsize=9)
         for ax in (ax_ok, ax_settle):
             ax.set_xticks(range(len(xs)), [_fmt(v) for v in xs], rotation=45, fontsize=8)
             ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys], fontsize=8)
             ax.set_xlabel(_axis_label(xk))
             ax.set_ylabel(_axis_label(yk))
-    _save(fig, sweep, path)
+    _legend(fig, rows)
+    return fig
+
+
+def _legend(fig: Any, rows: list[dict[str, Any]]) -> None:
+    """One legend for the outcome classes, with how many runs each holds."""
+    from matplotlib.patches import Patch
+
+    counts = [0] * len(MAP_CLASSES)
+    for r in rows:
+        counts[map_class(r)] += 1
+    handles = [
+        Patch(facecolor=color, edgecolor="0.3", label=f"{label} ({n})")
+        for (label, color), n in zip(MAP_CLASSES, counts, strict=True)
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8)
+
+
+def plot_path(text: str, name: str) -> Path:
+    """Where ``--plot TEXT`` draws: the file it names, or ``NAME.png`` in a folder it names;
+    its suffix must be a format matplotlib writes here. Checked before any run."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    path = Path(text)
+    if text.endswith(("/", os.sep)) or path.is_dir():
+        path = path / f"{name}.png"
+    if path.exists() and not path.is_file():
+        raise ScenarioError("--plot", str(path), "not a regular file: give an image file path")
+    formats = sorted(FigureCanvasBase.get_supported_filetypes())
+    fmt = path.suffix[1:].lower()
+    if fmt not in formats:
+        got = f"'.{fmt}' is not one matplotlib writes" if fmt else "this path has none"
+        raise ScenarioError(
+            "--plot",
+            str(path),
+            f"the suffix names the image format ({got}): use one of {', '.join(formats)}",
+        )
+    fig = plt.figure(figsize=(1, 1))
+    try:  # a format whose writer is missing here fails now, not after the sweep
+        fig.savefig(io.BytesIO(), format=fmt)
+    except Exception as exc:
+        raise ScenarioError("--plot", str(path), f"cannot write {fmt} here ({exc})") from None
+    finally:
+        plt.close(fig)
+    return path
 
 
 def _save(fig: Any, sweep: Sweep, path: Path) -> None:
+    """Write the figure under ``path`` at once: a reader never finds half an image there."""
     import matplotlib.pyplot as plt
 
     fig.suptitle(f"{sweep.name}: {sweep.description}", fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    tmp = path.with_name(path.name + ".partial")
+    try:
+        fig.savefig(tmp, dpi=120, format=path.suffix[1:].lower() or "png")
+        tmp.replace(path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
 
 
-def _scatter(sweep: Sweep, rows: list[dict[str, Any]], path: Path, xk: str, yk: str) -> None:
+def _scatter(sweep: Sweep, rows: list[dict[str, Any]], xk: str, yk: str) -> Any:
     """Random samples: one point each, coloured by outcome and by settle time."""
     import matplotlib.pyplot as plt
 
-    colors = {
-        "balanced": "#27ae60",
-        "left rho1": "#f39c12",
-        "did not settle": "#f39c12",
-        "diverged": "#c0392b",
-    }
-    fig, (ax_ok, ax_settle) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
-    for name, color in colors.items():
-        pts = [r for r in rows if outcome(r) == name]
+    fig, (ax_ok, ax_settle) = plt.subplots(1, 2, figsize=(11, 4.6), layout="constrained")
+    for k, (_, color) in enumerate(MAP_CLASSES):
+        pts = [r for r in rows if map_class(r) == k]
         if pts:
-            ax_ok.scatter([r[xk] for r in pts], [r[yk] for r in pts], c=color, s=40, label=name)
-    ax_ok.legend(fontsize=8)
+            ax_ok.scatter([r[xk] for r in pts], [r[yk] for r in pts], c=color, s=40)
     ok = [r for r in rows if success(r)]
     if ok:
         sc = ax_settle.scatter(
@@ -550,13 +803,14 @@ def _scatter(sweep: Sweep, rows: list[dict[str, Any]], path: Path, xk: str, yk: 
             cmap="viridis",
             s=40,
         )
-        fig.colorbar(sc, ax=ax_settle, label="settle time to |θ| < 1° [s]")
+        fig.colorbar(sc, ax=ax_settle, label=_settle_label(rows))
     ax_ok.set_title("outcome", fontsize=9)
-    ax_settle.set_title("settle time (balanced runs)", fontsize=9)
+    ax_settle.set_title("settle time, balanced runs", fontsize=9)
     for ax in (ax_ok, ax_settle):
         ax.set_xlabel(_axis_label(xk))
         ax.set_ylabel(_axis_label(yk))
-    _save(fig, sweep, path)
+    _legend(fig, rows)
+    return fig
 
 
 def _sort(v: Any) -> Any:
