@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -293,3 +294,171 @@ def test_unwritable_outputs_fail_before_any_run(
     assert time.monotonic() - start < 5.0  # nothing was simulated
     assert not (tmp_path / "o.parquet").exists()
     assert capsys.readouterr().err.count("cannot write there") == 3
+
+
+# ---------------------------------------------------------------- [expect] in the results
+
+
+def test_the_sweep_verdict_agrees_with_judge() -> None:
+    """The same scenarios judged from a single run (``evaluate.judge``) and from what a sweep
+    keeps of it (``sweep.expect_failures``): the same pass/fail, the same reasons."""
+    from segway_mj.evaluate import judge
+
+    cases = [
+        ("paper-fig2", "ppc"),  # passes
+        ("paper-fig2", "lqr"),  # peak |tau| over its bound
+        ("paper-fig6b", "ppc"),  # diverges
+        ("tight-envelope-lqr", "lqr"),  # leaves rho1
+        ("tilt45-zeta1", "lqr"),
+        ("torque-limit", "lqr"),  # falls
+        ("paper-fig7a", "lqr"),
+    ]
+    scs = [scenario.load(n, controller=c) for n, c in cases]
+    verdicts = []
+    for sc, b in zip(scs, simulate_batch(scs), strict=True):
+        single = judge(simulate(sc))
+        failures = sweep_mod.expect_failures(b, sc.expect)
+        assert single.passed == (not failures), (sc.name, single.failures, failures)
+        assert len(single.failures) == len(failures), sc.name
+        for mine, theirs in zip(failures, single.failures, strict=True):
+            assert theirs.startswith(mine), (mine, theirs)  # judge adds the event's detail
+        verdicts.append(single.passed)
+    assert True in verdicts and False in verdicts
+
+
+def test_results_carry_the_expect_verdict_and_the_summary_counts_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "s.parquet"
+    assert main(["sweep", str(write(tmp_path)), "-o", str(out)]) == 0
+    rows, _ = sweep_mod.read_results(out)
+    base = scenario.load("paper-fig2", ["duration_s=6"]).expect
+    for r in rows:
+        failures = sweep_mod.expect_failures(r, base)
+        assert r["passes_expect"] == (not failures)
+        assert r["expect_failures"] == "; ".join(failures)
+        assert r["settle_band"] == base.settle_band
+    met = sum(r["passes_expect"] for r in rows)
+    assert 0 < met < len(rows)  # some balanced runs miss the bounds (the 120 kg rider)
+    text = capsys.readouterr().out
+    assert f"[expect] of paper-fig2: {met} of 9 runs meet it, {9 - met} miss it" in text
+
+
+def test_the_outcome_map_shows_the_expect_verdict_and_the_settle_band(tmp_path: Path) -> None:
+    text = SPEC.replace(
+        'set = ["duration_s=6"]', 'set = ["duration_s=6", "expect.settle_band_deg=2"]'
+    )
+    spec = sweep_mod.load(write(tmp_path, text))
+    result = sweep_mod.run_sweep(
+        spec, tmp_path / "o.parquet", sweep_mod.local_runner(1), progress=False
+    )
+    classes = {sweep_mod.map_class(r) for r in result["rows"]}
+    assert {0, 1} <= classes  # balanced runs both meeting and missing [expect]
+    fig = sweep_mod.draw_map(spec, result["rows"])
+    try:
+        (legend,) = fig.legends
+        labels = [t.get_text() for t in legend.get_texts()]
+        assert [lab.rsplit(" (", 1)[0] for lab in labels] == [c for c, _ in sweep_mod.MAP_CLASSES]
+        counts = [int(lab.rsplit("(", 1)[1].rstrip(")")) for lab in labels]
+        assert sum(counts) == 9
+        bars = [ax.get_ylabel() for ax in fig.axes if "settle time" in ax.get_ylabel()]
+        assert bars and all("|θ| < 2°" in b for b in bars), bars
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+
+
+# ---------------------------------------------------------------- bad --cluster / --plot
+
+
+@pytest.mark.parametrize(
+    ("flags", "mentions"),
+    [
+        (["--cluster", "garbage"], ["--cluster: garbage:", "tcp://HOST:PORT"]),
+        (["--cluster", "http://127.0.0.1:8786"], ["--cluster:", "not http://"]),
+        (["--cluster", "tcp://127.0.0.1:70000"], ["port 1-65535"]),
+        (["--plot", "out.xyz"], ["--plot: out.xyz:", "'.xyz' is not one", "png"]),
+        (["--plot", "out"], ["--plot: out:", "has none"]),
+    ],
+)
+def test_bad_cluster_and_plot_fail_before_any_run(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    flags: list[str],
+    mentions: list[str],
+) -> None:
+    import time
+
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "never.parquet"
+    start = time.monotonic()
+    assert main(["sweep", str(write(tmp_path)), "-o", str(out), *flags]) == 2
+    assert time.monotonic() - start < 5.0  # nothing was simulated (9 runs take longer)
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and err.startswith("segway-mj: error:"), err
+    for m in mentions:
+        assert m in err, err
+    assert "Traceback" not in err
+    assert not out.exists() and list(tmp_path.iterdir()) == [tmp_path / "small.toml"]
+
+
+def test_a_folder_given_as_plot_gets_a_named_file_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "maps"
+    folder.mkdir()
+    args = ["sweep", str(write(tmp_path)), "-o", str(tmp_path / "o.parquet"), "--plot"]
+    assert main([*args, str(folder)]) == 0
+    printed = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("map ")]
+    assert printed == [f"map               {folder / 'small.png'}"]
+    assert (folder / "small.png").read_bytes().startswith(b"\x89PNG")
+    assert sorted(p.name for p in folder.iterdir()) == ["small.png"]  # no .partial left
+    assert not (tmp_path / "maps.png").exists()
+    # A path that is neither a file nor a folder (a FIFO) is refused before any run.
+    fifo = tmp_path / "map.png"
+    os.mkfifo(fifo)
+    assert main([*args, str(fifo)]) == 2
+    err = capsys.readouterr().err
+    assert "--plot" in err and "not a regular file" in err and len(err.splitlines()) == 1
+
+
+# ---------------------------------------------------------------- resuming an edited sweep
+
+
+def test_an_edited_sweep_refuses_to_drop_the_runs_it_would_lose(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "o.parquet"
+    assert main(["sweep", str(write(tmp_path)), "-o", str(out)]) == 0
+    before = out.read_bytes()
+    capsys.readouterr()
+    edited = write(tmp_path, SPEC.replace("duration_s=6", "duration_s=5"))  # same name
+    assert main(["sweep", str(edited), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1, err
+    for m in (str(out), "holds 9 of 9 runs", 'set was ["duration_s=6"], now ["duration_s=5"]'):
+        assert m in err, err
+    assert "use another -o, or delete the file" in err
+    assert out.read_bytes() == before
+
+
+def test_an_extended_sweep_resumes_keeping_every_run_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "o.parquet"
+    assert main(["sweep", str(write(tmp_path)), "-o", str(out)]) == 0
+    first, _ = sweep_mod.read_results(out)
+    capsys.readouterr()
+    wider = SPEC.replace(
+        '"plant.m" = [40.0, 80.0, 120.0]', '"plant.m" = [40.0, 80.0, 100.0, 120.0]'
+    )
+    assert main(["sweep", str(write(tmp_path, wider)), "-o", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "(12 of 12 runs, 9 already there)" in cap.out
+    assert "the sweep file changed" in cap.err and "its 9 runs are still in the sweep" in cap.err
+    rows, meta = sweep_mod.read_results(out)
+    kept = {r["run_id"]: r for r in rows}
+    assert meta["segway_mj.complete"] == "true" and len(rows) == 12
+    same([kept[r["run_id"]] for r in first], first)
