@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +21,7 @@ from segway_mj.sim import RunResult, simulate
 
 DEG = 180.0 / math.pi
 ZETA0_SWEEP = (0.0, 0.5, 1.0, 2.0, 3.0)
+FAST_DURATION, FAST_DURATION_FIG7 = 5.0, 17.0  # s, the runs of ``--fast``
 DISTURBANCE_SWEEP = (0.0, 100.0, 200.0, 400.0, 800.0)
 
 
@@ -56,7 +57,7 @@ PAPER_RUNS = [
 def _load(name: str, controller: str, fast: bool, *extra: str) -> Scenario:
     overrides = list(extra)
     if fast:  # long enough to show each figure's point, short enough for a test
-        overrides.append("duration_s=17" if "fig7" in name else "duration_s=5")
+        overrides.append(f"duration_s={FAST_DURATION_FIG7 if 'fig7' in name else FAST_DURATION:g}")
     return scenario_mod.load(name, overrides, controller=controller)
 
 
@@ -142,15 +143,26 @@ def _plt() -> Any:
 
 
 def _envelope(ax: Any, r: RunResult, t_from: float = 0.0) -> None:
-    """Draw ±ρ1 of ``r``; when it lies far off the θ axis, say so in its legend entry."""
+    """Draw ±ρ1 of ``r`` from ``t_from`` on the θ axis drawn so far.
+
+    An envelope within three times the motion is drawn and the axis grows to hold it; one
+    farther off (the paper's ρ1 ≥ 143° against a motion of tens of degrees) would squash the
+    curves into a line, so it gets only a legend entry naming its values: every curve drawn
+    stays inside the axes.
+    """
     keep = r.log["t"] >= t_from
     t, rho1 = r.log["t"][keep], r.log["rho1"][keep] * DEG
-    ylim = ax.get_ylim()
-    inside = float(np.max(rho1)) < max(abs(ylim[0]), abs(ylim[1])) * 3
-    label = "±ρ1" if inside else f"±ρ1 ({np.min(rho1):.0f}°–{np.max(rho1):.0f}°, off this axis)"
-    ax.plot(t, rho1, color="tab:red", lw=0.9, label=label)
-    ax.plot(t, -rho1, color="tab:red", lw=0.9)
-    ax.set_ylim(*ylim)
+    lo, hi = ax.get_ylim()
+    top = float(np.max(rho1))
+    if top < 3 * max(abs(lo), abs(hi)):
+        # Dashed: a sensitivity plot's fourth curve is also red.
+        ax.plot(t, rho1, color="tab:red", lw=0.9, ls=(0, (5, 2)), label="±ρ1")
+        ax.plot(t, -rho1, color="tab:red", lw=0.9, ls=(0, (5, 2)))
+        ax.set_ylim(min(lo, -1.05 * top), max(hi, 1.05 * top))
+        return
+    first, last = f"{rho1[0]:.0f}°", f"{rho1[-1]:.0f}°"
+    values = first if first == last else f"{first} → {last}"
+    ax.plot([], [], color="tab:red", lw=0.9, ls=(0, (5, 2)), label=f"±ρ1 = {values}, off this axis")
 
 
 def _theta_axes(ax: Any, runs: list[tuple[RunResult, str, str]], title: str) -> None:
@@ -275,7 +287,8 @@ def fig_zeta0(runs: Runs) -> Any:
 
 def fig_disturbance(runs: Runs) -> Any:
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True, sharey=True)
+    # Each panel on its own θ scale: LQR tilts twenty times further than PPC under a pulse.
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
     for ax, ctrl in zip(axes, ("ppc", "lqr"), strict=True):
         for d in DISTURBANCE_SWEEP:
             r = runs.disturbance[(d, ctrl)]
@@ -287,9 +300,9 @@ def fig_disturbance(runs: Runs) -> Any:
         ax.axvspan(15.0, 16.0, color="tab:orange", alpha=0.2)
         _envelope(ax, runs.disturbance[(DISTURBANCE_SWEEP[0], ctrl)], t_from=14.0)
         ax.set_xlabel("time t [s]")
+        ax.set_ylabel("angle θ [deg]")
         ax.set_title(f"({'a' if ctrl == 'ppc' else 'b'}) {ctrl.upper()}, θ(0) = 10°")
         ax.legend(fontsize=8, title="pulse 15–16 s")
-    axes[0].set_ylabel("angle θ [deg]")
     fig.suptitle("Sensitivity to the disturbance size (a pitch-torque pulse; size not given)")
     return fig
 
@@ -347,12 +360,10 @@ FIGURES = [
 ]
 
 
-def write_figures(runs: Runs, out: Path) -> dict[str, Any]:
-    """Draw every figure into ``out``; returns the files and the Eq. 1 difference."""
-    plt = _plt()
-    out.mkdir(parents=True, exist_ok=True)
+def draw(runs: Runs) -> Iterator[tuple[Figure, Any, dict[str, Any]]]:
+    """Every figure of ``FIGURES`` drawn from ``runs``, one at a time: (its entry, the
+    matplotlib figure, numbers it measured). The caller saves and closes each."""
     g = runs.get
-    t_eq1, th_eq1 = integrate_eq1(g("paper-fig2").scenario)
     window = (15.0, 16.0)
     makers: dict[str, Callable[[], Any]] = {
         "fig2": lambda: fig_state(g("paper-fig2"), "Fig. 2 — simulation result for θ(0) = 20°"),
@@ -380,16 +391,39 @@ def write_figures(runs: Runs, out: Path) -> dict[str, Any]:
         "zeta0": lambda: fig_zeta0(runs),
         "disturbance": lambda: fig_disturbance(runs),
     }
-    files: dict[str, Any] = {}
     for f in FIGURES:
+        numbers: dict[str, Any] = {}
         if f.key == "eq1":
-            fig, diff = fig_eq1(g("paper-fig2"), t_eq1, th_eq1)
-            files["eq1_max_dtheta_deg"] = diff
+            t_eq1, th_eq1 = integrate_eq1(g("paper-fig2").scenario)
+            fig, numbers["eq1_max_dtheta_deg"] = fig_eq1(g("paper-fig2"), t_eq1, th_eq1)
         else:
             fig = makers[f.key]()
-        fig.savefig(out / f.file)
-        plt.close(fig)
+        if runs.fast:
+            _say_shortened(fig, f)
+        yield f, fig, numbers
+
+
+def _say_shortened(fig: Any, f: Figure) -> None:
+    """A --fast image says so in its title: its runs end before the paper's do."""
+    fig7 = f.key.startswith("fig7") or f.key == "disturbance"  # the runs of paper-fig7a/b
+    length = FAST_DURATION_FIG7 if fig7 else FAST_DURATION
+    note = f"SHORTENED RUNS ({length:g} s, figures --fast): not the full-length figure"
+    title = fig.get_suptitle()
+    fig.suptitle(f"{title}\n{note}" if title else note)
+
+
+def write_figures(runs: Runs, out: Path) -> dict[str, Any]:
+    """Draw every figure into ``out``; returns the files and the Eq. 1 difference."""
+    plt = _plt()
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, Any] = {}
+    for f, fig, numbers in draw(runs):
+        try:
+            fig.savefig(out / f.file)
+        finally:
+            plt.close(fig)
         files[f.key] = out / f.file
+        files.update(numbers)
     return files
 
 
@@ -409,6 +443,8 @@ def _row(label: str, r: RunResult, s: Summary) -> str:
         f"{s.max_theta_over_rho1:.3f} | {distance:.2f} | {s.final_v:.4f} | {zeta} | {flips} |"
     )
 
+
+NOT_EVALUATED = "not evaluated (shortened runs: run without --fast)"
 
 TABLE_HEAD = (
     "| run | settle to \\|θ\\| < 1° [s] | overshoot past \\|θ(0)\\| [deg] | peak \\|τ\\| [N·m] | "
@@ -430,6 +466,17 @@ def report(runs: Runs, files: dict[str, Any], image_dir: str) -> str:
         + (" (fast mode: shortened runs)" if runs.fast else "")
         + "; every number below comes from the same runs as the images.",
         "",
+        *(
+            [
+                f"**Fast mode**: every run ends after {FAST_DURATION:g} s ({FAST_DURATION_FIG7:g} s"
+                " for Fig. 7), before much of what the paper claims happens (the 45° run"
+                " diverges near 9 s); the verdicts are not evaluated, the numbers are those of"
+                " the shortened runs. Run `segway-mj figures` without `--fast` for the report.",
+                "",
+            ]
+            if runs.fast
+            else []
+        ),
         "## Choices the paper leaves open",
         "",
         "- **Parameters**: the paper's source (Younis & Abdelati 2009) is not publicly available;"
@@ -546,6 +593,11 @@ def _claims(
     def yes(ok: bool) -> str:
         return "confirmed" if ok else "**not confirmed**"
 
+    def judged(verdict: str) -> str:
+        """Shortened runs end before what most claims are about (the 45° divergence near
+        9 s, the settling, the final state): their verdicts would mislead."""
+        return NOT_EVALUATED if runs.fast else verdict
+
     def settle(s: Summary) -> str:
         return "never settles" if math.isinf(s.settle_time) else f"settles in {s.settle_time:.2f} s"
 
@@ -590,19 +642,20 @@ def _claims(
             "yes",
             f"final θ = {s2.final_theta * DEG:.4f}°, max \\|τ\\| over the last 0.1 s = "
             f"{tau_end:.2f} N·m",
-            yes(conv),
+            judged(yes(conv)),
         ),
         (
             "the velocity converges to zero (Fig. 2b)",
             "yes",
             f"final v = {s2.final_v:.4f} m/s — after rolling {s2.final_x:.2f} m",
-            yes(vconv),
+            judged(yes(vconv)),
         ),
         (
             "Figs. 2 and 3 mirror",
             "yes",
             f"max \\|θ(+20°) + θ(−20°)\\| = {mirror:.2e}°",
-            yes(mirror < 1e-6),
+            # A mirror holds at every instant: a shortened run shows it as well as a long one.
+            yes(mirror < 1e-6) + (" (over the shortened runs)" if runs.fast else ""),
         ),
         (
             "a lighter rider makes no difference in the performance (Fig. 5)",
@@ -610,28 +663,28 @@ def _claims(
             f"{settle(s5)} vs {settle(s2)[11:]}, peak θ "
             f"{s5.max_abs_theta * DEG:.1f}° vs {s2.max_abs_theta * DEG:.1f}°, peak τ "
             f"{s5.peak_abs_tau:.0f} vs {s2.peak_abs_tau:.0f} N·m",
-            rider,
+            judged(rider),
         ),
         (
             "LQR equals PPC at 10° (Fig. 6a)",
             "no difference",
             f"PPC {state(p6a)} after rising to {p6a.max_abs_theta * DEG:.1f}°; "
             f"LQR {state(l6a)}, peak {l6a.max_abs_theta * DEG:.1f}°",
-            "confirmed" if same6a else f"**not confirmed**: {faster6a} is faster here",
+            judged("confirmed" if same6a else f"**not confirmed**: {faster6a} is faster here"),
         ),
         (
             "LQR is worse than PPC at 45° (Fig. 6b)",
             "PPC better",
             f"PPC with ζ(0) = 0 {state(p6b)}; LQR {state(l6b)} ({l6b.peak_abs_tau:.0f} N·m); "
             f"PPC with ζ(0) = 1 {state(z6b)}",
-            v6b,
+            judged(v6b),
         ),
         (
             "PPC rejects the 15–16 s disturbance (Fig. 7)",
             "yes",
             f"10°: PPC tilts at most {tilt_p:.2f}° after 15 s (LQR {tilt_l:.1f}°) and drives "
             f"{drift:.1f} m; {at45}",
-            v7,
+            judged(v7),
         ),
     ]
 
