@@ -462,3 +462,16 @@ def test_an_extended_sweep_resumes_keeping_every_run_and_says_so(
     kept = {r["run_id"]: r for r in rows}
     assert meta["segway_mj.complete"] == "true" and len(rows) == 12
     same([kept[r["run_id"]] for r in first], first)
+
+
+def test_an_output_that_is_not_a_regular_file_is_refused_before_any_run(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder, fifo = tmp_path / "out.parquet", tmp_path / "pipe.parquet"
+    folder.mkdir()
+    os.mkfifo(fifo)
+    for target in (folder, fifo):
+        assert main(["sweep", str(write(tmp_path)), "-o", str(target)]) == 2
+        err = capsys.readouterr().err
+        assert f"{target}: output: not a regular file" in err and len(err.splitlines()) == 1
+    assert list(folder.iterdir()) == [] and fifo.is_fifo()
