@@ -695,7 +695,7 @@ def test_spawn_opens_a_viewer_on_loopback_that_receives_the_run(tmp_path: Path) 
             assert os.getsid(viewer) != os.getsid(0)  # detached: it outlives the run
             client = ViewerClient.connect(url)
             deadline = time.monotonic() + 60.0
-            while True:  # the viewer holds the whole run: sim_time up to its last row
+            while True:  # the viewer holds the whole run: sim_time up to its verdict (3 s)
                 ends = [
                     tl.end
                     for rec in client.get_state().recordings
@@ -703,7 +703,7 @@ def test_spawn_opens_a_viewer_on_loopback_that_receives_the_run(tmp_path: Path) 
                     for tl in rec.timelines
                     if tl.name == "sim_time"
                 ]
-                if ends == [2_999_000_000]:
+                if ends == [3_000_000_000]:
                     break
                 assert time.monotonic() < deadline, ends
                 time.sleep(0.2)
