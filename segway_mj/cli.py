@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
@@ -173,8 +175,58 @@ def _build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class Interrupted(KeyboardInterrupt):
+    """A stop signal (SIGINT, SIGTERM, SIGHUP) turned into the Ctrl-C every path handles."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+# What Ctrl-C, `timeout`, systemd, CI runners, Docker and a closed terminal send.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _stop_handler(signum: int, frame: Any) -> None:
+    # The first signal stops the work; later ones are ignored so that they cannot cut short
+    # the finishing of the logs (SIGKILL still ends the process, and `recover` salvages).
+    for sig in STOP_SIGNALS:
+        if signal.getsignal(sig) is _stop_handler:
+            signal.signal(sig, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+def _install_stop_handlers() -> dict[int, Any]:
+    """Route every stop signal to :func:`_stop_handler`; returns the handlers it replaced.
+
+    A signal already ignored (``nohup`` ignores SIGHUP) stays ignored.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return {}  # signal handlers can only be set from the main thread
+    previous = {}
+    for sig in STOP_SIGNALS:
+        old = signal.getsignal(sig)
+        if old is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, _stop_handler)
+    return previous
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
+    previous = _install_stop_handlers()
+    try:
+        return _dispatch(args)
+    except KeyboardInterrupt as exc:
+        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
+        name = signal.Signals(signum).name
+        print(f"segway-mj: interrupted ({name}); logs written so far are finished", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
     try:
         if args.command == "list":
             return _list()
@@ -200,17 +252,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # `segway-mj list | head`: the reader left, nothing went wrong
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
-    except OSError as exc:  # a log path that cannot be written
-        where = exc.filename or ""
-        print(f"segway-mj: error: {where}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+    except OSError as exc:  # an output that could not be written (a full disk, ...)
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"segway-mj: error: {where}cannot write: {exc.strerror or exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("segway-mj: interrupted; logs written so far are finished", file=sys.stderr)
-        return EXIT_INTERRUPTED
 
 
 def _list() -> int:
-    scenarios = scenario_mod.load_all()
+    scenarios = _load_registry()
     if not scenarios:
         raise ScenarioError(str(scenario_mod.SCENARIO_DIR), "scenarios", "no *.toml files here")
     width = max(len(s.name) for s in scenarios)
@@ -218,6 +267,17 @@ def _list() -> int:
     for s in scenarios:
         print(f"{s.name:{width}s}  {','.join(s.tags):{tags_w}s}  {s.description}")
     return EXIT_OK
+
+
+def _load_registry() -> list[Scenario]:
+    """Every scenario of the folder that loads; one warning line per file that does not."""
+    out = []
+    for path in scenario_mod.known_scenarios().values():
+        try:
+            out.append(scenario_mod.load(path))
+        except ScenarioError as exc:
+            _warn(f"skipped: {exc}")
+    return out
 
 
 DEFAULT_RERUN_URL = "rerun+http://127.0.0.1:9876/proxy"
@@ -261,15 +321,11 @@ def _rerun_sink(args: argparse.Namespace, sc: Scenario, default_rrd: Path) -> An
 
 def _check_writable(path: Path, flag: str, *, folder: bool = False) -> None:
     """Fail before any work if ``path`` (a file, or with ``folder`` a directory) cannot be
-    written: the error names the flag and the path."""
-    target = path if folder else path.parent
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-        probe = target / f".segway-mj-probe-{os.getpid()}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as exc:
-        raise ScenarioError(flag, str(path), f"cannot write there: {exc.strerror or exc}") from None
+    written: it must be a regular file or absent (a directory with ``folder``) in a folder
+    this process can write in. The error names the flag and the path."""
+    from segway_mj.outputs import check_output
+
+    check_output(path, flag, folder=folder)
 
 
 def _warn(message: str) -> None:
@@ -286,6 +342,8 @@ def _run(args: argparse.Namespace) -> int:
     from segway_mj.plant import Plant
     from segway_mj.sim import make_controller, simulate
 
+    if args.no_log and args.mcap is not None:
+        raise ScenarioError("--mcap", str(args.mcap), "conflicts with --no-log (give one)")
     sc = _load(args.scenario, args)
     # Build the controller before any file is opened, so a bad one leaves nothing behind.
     plant = Plant(sc.plant, timestep=sc.timestep)
@@ -295,6 +353,7 @@ def _run(args: argparse.Namespace) -> int:
     stem = f"{sc.name}-{_slug(cname)}"
     if not args.no_log:
         path = args.mcap or args.out / f"{stem}.mcap"
+        _check_writable(path, "--mcap" if args.mcap is not None else "--out")
         sinks.append(McapSink(path))
     viewer = _rerun_sink(args, sc, args.out / f"{stem}.rrd")
     if viewer is not None:
@@ -316,14 +375,18 @@ def _run(args: argparse.Namespace) -> int:
     s = summarize(run)
     v = judge(run, s)
     deg = math.degrees
+    at = _time_format(sc.timestep)
+    stop = run.stop_event
     print(f"{sc.name}: {sc.description}")
     print(
         f"  controller {cname}, {sc.duration:g} s, physics step {sc.timestep * 1e3:g} ms, "
         f"control period {sc.control_period * 1e3:g} ms, hook {args.hook}"
     )
+    # What stopped the run (fell, torque_diverged, ...), not the loop's coarser status.
+    status = stop.kind if stop is not None else s.status
     print(
-        f"  status            {s.status}"
-        + (f" at t = {s.duration:.3f} s" if s.status != "completed" else "")
+        f"  status            {status}"
+        + (f" at t = {at(stop.t if stop else s.duration)} s" if status != "completed" else "")
     )
     settle = "never" if math.isinf(s.settle_time) else f"{s.settle_time:.3f} s"
     print(f"  settle time       {settle} (|theta| < {deg(sc.expect.settle_band):g} deg)")
@@ -342,7 +405,7 @@ def _run(args: argparse.Namespace) -> int:
             f"{s.nussbaum_sign_changes}"
         )
     for e in run.events:
-        print(f"  event             t = {e.t:.3f} s  {e.kind}: {e.detail}")
+        print(f"  event             t = {at(e.t)} s  {e.kind}: {e.detail}")
     print(f"  verdict           {'PASS' if v.passed else 'FAIL'}")
     for f in v.failures:
         print(f"    - {f}")
@@ -402,7 +465,11 @@ def _figures(args: argparse.Namespace) -> int:
     _need_matplotlib("figures", "the figures")
     from segway_mj.figures import main_figures
 
+    from segway_mj.figures import FIGURES
+
     _check_writable(args.out, "--out", folder=True)
+    for figure in FIGURES:  # each PNG replaces a file of the same name, and nothing else
+        _check_writable(args.out / figure.file, "--out")
     if args.report is not None:
         _check_writable(args.report, "--report")
     files, _ = main_figures(args.out, fast=args.fast, report_path=args.report)
@@ -470,11 +537,18 @@ def _sweep(args: argparse.Namespace) -> int:
 def _recover(args: argparse.Namespace) -> int:
     from segway_mj.mcap_log import recover
 
+    _check_writable(args.output, "-o")
     kept = recover(args.broken, args.output)
     total = sum(kept.values())
     per_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(kept.items()))
     print(f"recovered {total} messages ({per_topic}) into {args.output}")
     return EXIT_OK
+
+
+def _time_format(dt: float) -> Any:
+    """Format a time on the physics-step grid with the step's decimals (no float noise)."""
+    digits = max(3, -math.floor(math.log10(dt) + 1e-9))
+    return lambda t: f"{round(t / dt) * dt:.{digits}f}" if math.isfinite(t) else str(t)
 
 
 def _slug(name: str) -> str:
@@ -489,8 +563,7 @@ def _check(args: argparse.Namespace) -> int:
     if args.scenarios:
         scenarios = [_load(ref, args) for ref in args.scenarios]
     else:
-        every = [scenario_mod.load(p) for p in scenario_mod.known_scenarios().values()]
-        refs = [s.name for s in every if "ci" in s.tags]
+        refs = [s.name for s in _load_registry() if "ci" in s.tags]
         if not refs:
             raise ScenarioError(str(scenario_mod.SCENARIO_DIR), "tags", "no scenario tagged 'ci'")
         scenarios = [_load(ref, args) for ref in refs]

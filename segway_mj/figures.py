@@ -642,11 +642,10 @@ def main_figures(
     runs = run_all(fast=fast, progress=progress)
     files = write_figures(runs, out)
     if report_path is not None:
+        from segway_mj.outputs import write_text
+
         rel = Path(_relpath(out, report_path.parent))
-        report_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = report_path.with_name(report_path.name + ".partial")
-        tmp.write_text(report(runs, files, rel.as_posix()), encoding="utf-8")
-        tmp.replace(report_path)
+        write_text(report_path, report(runs, files, rel.as_posix()))
     return files, runs
 
 

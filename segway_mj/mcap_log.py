@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import os
 import platform
 import signal
 import struct
@@ -18,6 +19,7 @@ from typing import IO, Any
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from segway_mj.outputs import atomic_output, check_output, not_a_file, partial_path
 from segway_mj.plant import Part
 from segway_mj.scenario import Scenario
 from segway_mj.sim import STATE_FIELDS, STATE_UNITS, Event
@@ -176,11 +178,17 @@ def _frame_transforms(
 
 
 class _LogFile:
-    """The MCAP file itself: schemas, channels and header metadata up front, blocks, a finish."""
+    """The MCAP file itself: schemas, channels and header metadata up front, blocks, a finish.
+
+    It is written as ``NAME.partial`` and renamed to ``path`` once finished, so a file under
+    the log's own name is always a finished one (a killed writer leaves the partial, which
+    ``recover`` salvages).
+    """
 
     def __init__(
         self,
         stream: IO[bytes],
+        path: Path,
         header: dict[str, dict[str, str]],
         scene: bytes,
         r: float,
@@ -191,7 +199,7 @@ class _LogFile:
         from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
         from mcap_protobuf.schema import build_file_descriptor_set
 
-        self._stream = stream
+        self._stream, self.path = stream, path
         self._r, self._tf_every, self._period = r, tf_every, period
         self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"segway-mj {versions()['segway-mj']}")
@@ -231,24 +239,50 @@ class _LogFile:
         self._writer.flush()  # a chunk per block: a killed writer loses one block at most
 
     def finish(self, run: dict[str, str]) -> None:
+        """Write the run record and the summary, then put the file under its name."""
         try:
             self._writer.add_metadata("run", run)
             self._writer.finish()
-        finally:
+            self._stream.flush()
+            os.fsync(self._stream.fileno())
             self._stream.close()
+            if not_a_file(self.path):  # something else took the name while the run ran
+                raise OSError(None, not_a_file(self.path))
+            os.replace(partial_path(self.path), self.path)
+        except BaseException:
+            self.abandon()
+            raise
+
+    def abandon(self) -> None:
+        """A log that cannot be finished is removed: no partial left behind, none renamed."""
+        try:
+            self._stream.close()
+        except OSError:
+            pass
+        try:
+            partial_path(self.path).unlink(missing_ok=True)
+        except OSError:
+            pass
 
 
-def _serve(conn: Any, parent_end: Any, stream: IO[bytes], *file_args: Any) -> None:
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def _serve(conn: Any, parent_end: Any, stream: IO[bytes], path: Path, *file_args: Any) -> None:
     """The writer process: blocks in, MCAP out; finishes the file even if the parent dies."""
     parent_end.close()  # else this process keeps the pipe open and never sees the parent go
-    # Ctrl-C reaches the whole process group; the parent decides when the log ends.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    path = stream.name
+    # Ctrl-C, `timeout`, `kill -TERM -PGID` and a closed terminal reach the whole process
+    # group; the parent decides when the log ends, and a parent that is gone closes the pipe.
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
     error = ""
     try:
-        log: _LogFile | None = _LogFile(stream, *file_args)
+        log: _LogFile | None = _LogFile(stream, path, *file_args)
     except Exception as exc:
-        log, error = None, f"cannot write {path}: {exc}"
+        log, error = None, _reason(exc)
+        stream.close()
+        partial_path(path).unlink(missing_ok=True)
     while True:
         try:
             message = conn.recv()
@@ -258,18 +292,23 @@ def _serve(conn: Any, parent_end: Any, stream: IO[bytes], *file_args: Any) -> No
             try:
                 log.write(message[1])
             except Exception as exc:
-                error = f"cannot write {path}: {exc}"
+                error = _reason(exc)
+                log.abandon()  # a log with a hole in it is not finished under its name
         elif message[0] == "close":
-            if log is not None:
+            if log is not None and not error:
                 try:
                     log.finish(message[1])
                 except Exception as exc:
-                    error = error or f"cannot finish {path}: {exc}"
+                    error = _reason(exc)
             try:
                 conn.send(error)
             except OSError:
                 pass
             return
+
+
+def _reason(exc: BaseException) -> str:
+    return (exc.strerror if isinstance(exc, OSError) else None) or str(exc)
 
 
 class McapSink:
@@ -279,15 +318,17 @@ class McapSink:
     and writes the log on another core while the simulation runs, so logging costs the
     simulation little more than handing over one block per simulated second. It finishes
     the file even if the simulating process is killed (status ``aborted``). With
-    ``background=False`` the same writer runs in this process.
+    ``background=False`` the same writer runs in this process. Until it is finished the
+    log is ``NAME.partial``; an existing finished file at ``path`` stays until then.
     """
 
     def __init__(self, path: str | Path, *, background: bool = True) -> None:
         self.path = Path(path)
-        self.background = background and "fork" in mp.get_all_start_methods()
+        self.background = background and hasattr(os, "fork")
         self._log: _LogFile | None = None
         self._conn: Any = None
-        self._proc: Any = None
+        self._pid: int | None = None
+        self._timestep = 0.0
 
     def open(self, scenario: Scenario, metadata: dict[str, str]) -> None:
         header = {
@@ -297,32 +338,52 @@ class McapSink:
         }
         from segway_mj.plant import parts_of
 
+        self._timestep = scenario.timestep
         # Geometry for Foxglove's 3D panel, as compiled for this scenario's plant.
         scene = scene_update(parts_of(scenario.plant))
         # Frame transforms at up to TF_RATE: plenty for a 3D panel, cheap to write.
         tf_every = max(1, round(1.0 / (TF_RATE * scenario.control_period)))
         file_args = (header, scene, scenario.plant.r, tf_every, scenario.control_period)
-        # Opened here, so a path that cannot be written fails before the run starts.
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        stream = self.path.open("wb")
+        # Checked and opened here, so a path that cannot be written fails before the run.
+        check_output(self.path, "mcap")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            stream = partial_path(self.path).open("wb")
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(self.path)) from None
         if not self.background:
-            self._log = _LogFile(stream, *file_args)
+            try:
+                self._log = _LogFile(stream, self.path, *file_args)
+            except BaseException:
+                stream.close()
+                partial_path(self.path).unlink(missing_ok=True)
+                raise
             return
-        parent, child = mp.get_context("fork").Pipe()
-        with warnings.catch_warnings():
-            # Python warns that fork() in a threaded process may deadlock the child on a lock
-            # another thread held. The writer child takes none: it copies numpy arrays,
-            # compresses with zstd and writes a file.
-            warnings.filterwarnings(
-                "ignore", "This process .* is multi-threaded", DeprecationWarning
-            )
-            self._proc = mp.get_context("fork").Process(
-                target=_serve,
-                args=(child, parent, stream, *file_args),
-                name="segway-mj-mcap",
-                daemon=True,
-            )
-            self._proc.start()
+        parent, child = mp.Pipe()
+        # Signals stay blocked across the fork, so none reaches the child before it ignores
+        # them (a handler inherited from the parent would end the writer).
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            with warnings.catch_warnings():
+                # Python warns that fork() in a threaded process may deadlock the child on a
+                # lock another thread held. The writer child takes none: it copies numpy
+                # arrays, compresses with zstd and writes a file.
+                warnings.filterwarnings(
+                    "ignore", "This process .* is multi-threaded", DeprecationWarning
+                )
+                # A bare fork, not multiprocessing.Process: at exit multiprocessing would
+                # terminate the writer, which must outlive a dying parent to finish the file.
+                pid = os.fork()
+            if pid == 0:
+                code = 1
+                try:
+                    _serve(child, parent, stream, self.path, *file_args)
+                    code = 0
+                finally:
+                    os._exit(code)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+        self._pid = pid
         child.close()
         stream.close()  # the writer process holds its own copy
         self._conn = parent
@@ -334,9 +395,13 @@ class McapSink:
             self._conn.send(("write", block))
 
     def close(self, status: str, events: Sequence[Event]) -> None:
+        dt = self._timestep
         run = {
             "status": status,
-            "events": _json([{"t": e.t, "kind": e.kind, "detail": e.detail} for e in events]),
+            # Event times on the physics-step grid, not with the float noise of k * dt.
+            "events": _json(
+                [{"t": _on_grid(e.t, dt), "kind": e.kind, "detail": e.detail} for e in events]
+            ),
         }
         if self._log is not None:
             log, self._log = self._log, None
@@ -348,12 +413,22 @@ class McapSink:
             finally:
                 self._stop()
             if error:
-                raise OSError(error)
+                raise OSError(None, error, str(self.path))
 
     def _stop(self) -> None:
         self._conn.close()
         self._conn = None
-        self._proc.join()
+        if self._pid is not None:
+            pid, self._pid = self._pid, None
+            os.waitpid(pid, 0)
+
+
+def _on_grid(t: float, dt: float) -> float:
+    """``t`` rounded to the nearest multiple of the physics step ``dt`` (kept as is if 0)."""
+    if not dt or not math.isfinite(t):
+        return t
+    digits = max(0, -math.floor(math.log10(dt))) + 3
+    return round(round(t / dt) * dt, digits)
 
 
 def decode_rows(payloads: Sequence[bytes]) -> dict[str, np.ndarray]:
@@ -422,14 +497,14 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
         raise LogError(f"{dst}: the output must be another file than the input")
     kept: dict[str, int] = {}
     meta: list[Metadata] = []
-    tmp = dst.with_name(dst.name + ".partial")
     complete = True
     started = False
     try:
         f = src.open("rb")
     except OSError as exc:
         raise LogError(f"{src}: cannot read: {exc.strerror}") from None
-    with f, tmp.open("wb") as out:
+    # Only a finished file ever appears under the output name; a failure leaves nothing.
+    with f, atomic_output(dst) as tmp, tmp.open("wb") as out:
         writer = Writer(out, compression=CompressionType.ZSTD)
         writer.start(profile="", library=f"segway-mj {versions()['segway-mj']} recover")
         schemas: dict[int, int] = {0: 0}
@@ -467,11 +542,9 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
                         record.media_type,
                         record.data,
                     )
-        except (McapError, EOFError, ValueError, OSError, struct.error):
+        except (McapError, EOFError, ValueError, struct.error):
             complete = False  # the truncated tail: everything before it is kept
         if not started:
-            out.close()
-            tmp.unlink()
             raise LogError(f"{src}: not an MCAP file (no MCAP header)")
         for m in meta:
             writer.add_metadata(m.name, m.metadata)
@@ -484,5 +557,4 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
             },
         )
         writer.finish()
-    tmp.replace(dst)  # only a finished file ever appears under the output name
     return kept

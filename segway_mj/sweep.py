@@ -307,10 +307,10 @@ def write_results(path: Path, sweep: Sweep, rows: list[dict[str, Any]], complete
     """Parquet, replaced atomically: a reader never sees a half-written file."""
     import pyarrow.parquet as pq
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    pq.write_table(_table(sweep, rows, complete), tmp)
-    tmp.replace(path)
+    from segway_mj.outputs import atomic_output
+
+    with atomic_output(path) as tmp:
+        pq.write_table(_table(sweep, rows, complete), tmp)
 
 
 def read_results(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:

@@ -346,5 +346,6 @@ def test_odd_but_valid_controllers_run(
 def test_an_unwritable_log_path_is_one_line_exit_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert cli("run", "paper-fig2", "--mcap", "/proc/segway-mj-test/x.mcap") == 2
     err = capsys.readouterr().err
-    assert err.startswith("segway-mj: error: /proc/segway-mj-test") and "cannot write" in err
+    assert err.startswith("segway-mj: error: --mcap: /proc/segway-mj-test/x.mcap: ")
+    assert "cannot write there: cannot create the folder /proc/segway-mj-test" in err
     assert len(err.splitlines()) == 1
