@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 from segway_mj import scenario as scenario_mod
+from segway_mj import signals
 from segway_mj.controllers.base import ControllerLoadError
 from segway_mj.errors import RerunUnavailable
 from segway_mj.mcap_log import LogError
@@ -175,55 +174,18 @@ def _build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-class Interrupted(KeyboardInterrupt):
-    """A stop signal (SIGINT, SIGTERM, SIGHUP) turned into the Ctrl-C every path handles."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-# What Ctrl-C, `timeout`, systemd, CI runners, Docker and a closed terminal send.
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
-def _stop_handler(signum: int, frame: Any) -> None:
-    # The first signal stops the work; later ones are ignored so that they cannot cut short
-    # the finishing of the logs (SIGKILL still ends the process, and `recover` salvages).
-    for sig in STOP_SIGNALS:
-        if signal.getsignal(sig) is _stop_handler:
-            signal.signal(sig, signal.SIG_IGN)
-    raise Interrupted(signum)
-
-
-def _install_stop_handlers() -> dict[int, Any]:
-    """Route every stop signal to :func:`_stop_handler`; returns the handlers it replaced.
-
-    A signal already ignored (``nohup`` ignores SIGHUP) stays ignored.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        return {}  # signal handlers can only be set from the main thread
-    previous = {}
-    for sig in STOP_SIGNALS:
-        old = signal.getsignal(sig)
-        if old is not signal.SIG_IGN:
-            previous[sig] = signal.signal(sig, _stop_handler)
-    return previous
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
-    previous = _install_stop_handlers()
+    # SIGTERM and SIGHUP stop a run as Ctrl-C does: status interrupted, logs finished.
+    previous = signals.install()
     try:
         return _dispatch(args)
     except KeyboardInterrupt as exc:
-        signum = exc.signum if isinstance(exc, Interrupted) else signal.SIGINT
-        name = signal.Signals(signum).name
+        code, name = signals.exit_code(exc)
         print(f"segway-mj: interrupted ({name}); logs written so far are finished", file=sys.stderr)
-        return 128 + signum
+        return code
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        signals.restore(previous)
 
 
 def _dispatch(args: argparse.Namespace) -> int:

@@ -22,6 +22,7 @@ from mcap.writer import CompressionType, Writer
 from segway_mj.outputs import atomic_output, check_output, not_a_file, partial_path
 from segway_mj.plant import Part
 from segway_mj.scenario import Scenario
+from segway_mj.signals import STOP_SIGNALS, held
 from segway_mj.sim import STATE_FIELDS, STATE_UNITS, Event
 
 STATE_TOPIC = "/segway/state"
@@ -265,9 +266,6 @@ class _LogFile:
             pass
 
 
-STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-
-
 def _serve(conn: Any, parent_end: Any, stream: IO[bytes], path: Path, *file_args: Any) -> None:
     """The writer process: blocks in, MCAP out; finishes the file even if the parent dies."""
     parent_end.close()  # else this process keeps the pipe open and never sees the parent go
@@ -389,10 +387,11 @@ class McapSink:
         self._conn = parent
 
     def write(self, block: dict[str, np.ndarray]) -> None:
-        if self._log is not None:
-            self._log.write(block)
-        elif self._conn is not None:
-            self._conn.send(("write", block))
+        with held():  # a Ctrl-C inside would cut the message (or the chunk) in half
+            if self._log is not None:
+                self._log.write(block)
+            elif self._conn is not None:
+                self._conn.send(("write", block))
 
     def close(self, status: str, events: Sequence[Event]) -> None:
         dt = self._timestep
@@ -403,17 +402,19 @@ class McapSink:
                 [{"t": _on_grid(e.t, dt), "kind": e.kind, "detail": e.detail} for e in events]
             ),
         }
-        if self._log is not None:
-            log, self._log = self._log, None
-            log.finish(run)
-        elif self._conn is not None:
-            try:
-                self._conn.send(("close", run))
-                error = self._conn.recv()
-            finally:
-                self._stop()
-            if error:
-                raise OSError(None, error, str(self.path))
+        error = ""
+        with held():  # the log is being finished: a stop signal waits until it is
+            if self._log is not None:
+                log, self._log = self._log, None
+                log.finish(run)
+            elif self._conn is not None:
+                try:
+                    self._conn.send(("close", run))
+                    error = self._conn.recv()
+                finally:
+                    self._stop()
+        if error:
+            raise OSError(None, error, str(self.path))
 
     def _stop(self) -> None:
         self._conn.close()

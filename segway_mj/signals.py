@@ -1,0 +1,82 @@
+"""Stop signals: SIGINT, SIGTERM and SIGHUP end the work as Ctrl-C does, never mid-write."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+# What Ctrl-C, `timeout`, systemd, CI runners, Docker and a closed terminal send.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+class Interrupted(KeyboardInterrupt):
+    """A stop signal, raised as the ``KeyboardInterrupt`` every cleanup path handles."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+_held = 0
+_pending: list[int] = []
+
+
+def _handler(signum: int, frame: Any) -> None:
+    # The first signal stops the work; later ones are ignored so that they cannot cut short
+    # the finishing of the logs (SIGKILL still ends the process, and `recover` salvages).
+    for sig in STOP_SIGNALS:
+        if signal.getsignal(sig) is _handler:
+            signal.signal(sig, signal.SIG_IGN)
+    if _held:
+        _pending.append(signum)  # raised when the message in flight is whole
+        return
+    raise Interrupted(signum)
+
+
+def install() -> dict[int, Any]:
+    """Route every stop signal to one handler that raises :class:`Interrupted`.
+
+    Returns the handlers it replaced, for :func:`restore`. A signal already ignored
+    (``nohup`` ignores SIGHUP) stays ignored; off the main thread nothing is installed
+    (Python allows handlers only there).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    _pending.clear()
+    previous = {}
+    for sig in STOP_SIGNALS:
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, _handler)
+    return previous
+
+
+def restore(previous: dict[int, Any]) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """No :class:`Interrupted` inside: a message to the log writer is never cut in half.
+
+    A stop signal that arrives meanwhile is raised on leaving (the outermost) block.
+    """
+    global _held
+    _held += 1
+    try:
+        yield
+    finally:
+        _held -= 1
+        if not _held and _pending:
+            signum = _pending[0]
+            _pending.clear()
+            raise Interrupted(signum)
+
+
+def exit_code(exc: KeyboardInterrupt) -> tuple[int, str]:
+    """128 + the signal number (130 for a plain Ctrl-C), and the signal's name."""
+    signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+    return 128 + signum, signal.Signals(signum).name

@@ -1,0 +1,114 @@
+"""SIGTERM and SIGHUP stop a run as Ctrl-C does: status ``interrupted``, log finished.
+
+A real ``segway-mj run`` in a subprocess gets the real signal while it simulates: to its
+own process, to its whole process group (the MCAP writer included), or from ``timeout``.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from segway_mj.mcap_log import read_log
+from segway_mj.outputs import partial_path
+
+ROOT = Path(__file__).resolve().parent.parent
+RUN = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--set", "duration_s=3600"]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def start(log: Path, *extra: str, **popen: object) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [*RUN, "--mcap", str(log), *extra],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        **popen,  # type: ignore[call-overload]
+    )
+
+
+def wait_until_running(proc: subprocess.Popen[str], log: Path) -> None:
+    """Until the writer has flushed a few simulated seconds: the run is in progress."""
+    deadline = time.monotonic() + 60
+    partial = partial_path(log)
+    while not (partial.exists() and partial.stat().st_size > 150_000):
+        assert proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "the run never got going"
+        time.sleep(0.02)
+
+
+def assert_interrupted(proc: subprocess.Popen[str], log: Path, signum: int) -> None:
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signum, (proc.returncode, err)
+    assert "Traceback" not in err
+    assert err.splitlines() == [
+        f"segway-mj: interrupted ({signal.Signals(signum).name}); logs written so far are finished"
+    ]
+    cols, meta = read_log(log)  # the normal reader: the file is finished
+    assert meta["run"]["status"] == "interrupted"
+    assert len(cols["t"]) >= 1000  # at least the second flushed before the signal
+    assert not partial_path(log).exists()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+@pytest.mark.parametrize("hook", ["loop", "callback"])
+def test_a_stop_signal_to_the_run_finishes_its_log(
+    sig: signal.Signals, hook: str, tmp_path: Path
+) -> None:
+    log = tmp_path / "run.mcap"
+    proc = start(log, "--hook", hook)
+    wait_until_running(proc, log)
+    os.kill(proc.pid, sig)
+    assert_interrupted(proc, log, sig)
+
+
+def test_sigterm_to_the_whole_process_group(tmp_path: Path) -> None:
+    """What systemd, Docker and CI runners do: the writer process gets it too."""
+    log = tmp_path / "run.mcap"
+    proc = start(log, start_new_session=True)
+    wait_until_running(proc, log)
+    os.killpg(proc.pid, signal.SIGTERM)
+    assert_interrupted(proc, log, signal.SIGTERM)
+
+
+def test_timeout_minus_s_term(tmp_path: Path) -> None:
+    exe = shutil.which("timeout")
+    if exe is None:
+        pytest.skip("coreutils' timeout is not installed")
+    log = tmp_path / "run.mcap"
+    proc = subprocess.Popen(
+        [exe, "--preserve-status", "-s", "TERM", "6", *RUN, "--mcap", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    wait_until_running(proc, log)  # timeout fires 6 s after the start, well into the run
+    assert_interrupted(proc, log, signal.SIGTERM)
+
+
+def test_nohup_keeps_sighup_ignored(tmp_path: Path) -> None:
+    """A run started with SIGHUP ignored (``nohup``) goes on when the terminal closes."""
+    log = tmp_path / "run.mcap"
+    proc = subprocess.Popen(
+        [*RUN[:-1], "duration_s=4", "--mcap", str(log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),
+    )
+    wait_until_running(proc, log)
+    os.kill(proc.pid, signal.SIGHUP)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err  # 4 s are too short to settle: [expect] missed, no signal
+    cols, meta = read_log(log)
+    assert meta["run"]["status"] == "completed" and len(cols["t"]) == 4000
