@@ -425,9 +425,7 @@ def _need_matplotlib(flag: str, what: str) -> None:
 
 def _figures(args: argparse.Namespace) -> int:
     _need_matplotlib("figures", "the figures")
-    from segway_mj.figures import main_figures
-
-    from segway_mj.figures import FIGURES
+    from segway_mj.figures import FIGURES, main_figures
 
     _check_writable(args.out, "--out", folder=True)
     for figure in FIGURES:  # each PNG replaces a file of the same name, and nothing else

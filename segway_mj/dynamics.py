@@ -10,6 +10,20 @@ import numpy as np
 
 from segway_mj.errors import ParameterError
 
+# The physical range of each parameter: wide enough for any Segway-class study (a toy to a
+# vehicle, the Moon to Jupiter), narrow enough that MuJoCo and the LQR design stay
+# well-posed (tests/test_scenario.py runs every extreme). Outside it a value is a typo.
+PLANT_RANGES: dict[str, tuple[float, float, str]] = {
+    "m": (1e-3, 1e4, "kg"),
+    "M": (1e-3, 1e4, "kg"),
+    "l": (1e-3, 1e2, "m"),
+    "r": (1e-3, 1e2, "m"),
+    "Iw": (1e-6, 1e5, "kg·m²"),
+    "Ib": (1e-6, 1e5, "kg·m²"),
+    "g": (1e-2, 1e2, "m/s²"),
+    "tau_max": (1e-3, 1e9, "N·m"),  # or inf: unlimited
+}
+
 
 @dataclass(frozen=True)
 class PlantParams:
@@ -42,8 +56,15 @@ class PlantParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and value > 0):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
                 raise ParameterError(f.name, f"must be a number > 0, got {value!r}")
+            low, high, unit = PLANT_RANGES[f.name]
+            if f.name == "tau_max" and value == math.inf:
+                continue  # unlimited: the paper's motor
+            if not low <= value <= high:
+                raise ParameterError(
+                    f.name, f"must be in [{low:g}, {high:g}] {unit}, got {value!r}"
+                )
 
     @property
     def m11(self) -> float:

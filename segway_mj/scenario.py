@@ -18,6 +18,10 @@ from segway_mj.resources import resource_dir
 
 SCENARIO_DIR = resource_dir("scenarios")
 BUILTIN_CONTROLLERS = ("ppc", "lqr")
+MAX_DURATION = 1e5  # s: beyond any balancing study, and a bound on what a run may hold
+MIN_TIMESTEP = 1e-5  # s: a hundred times finer than the default
+# A name becomes a file name (runs/NAME-CONTROLLER.mcap, runs/NAME.parquet): no '/', no '..'.
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 DISTURBANCE_KINDS = ("pitch_torque", "force")
 
 
@@ -254,7 +258,7 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
     rd.known(raw, "", top_keys)
     stem = Path(source).stem
     name = rd.string(raw, "name", "", stem)
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+    if not NAME_PATTERN.fullmatch(name):
         raise rd.fail("name", f"must be letters, digits, '-', '_' or '.', got {name!r}")
     if source.endswith(".toml") and name != stem:
         raise rd.fail("name", f"must equal the file name {stem!r}, got {name!r}")
@@ -267,6 +271,12 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
     assert duration is not None and timestep is not None
     if timestep > 0.01:
         raise rd.fail("timestep_s", f"must be <= 0.01 s for this stiff model, got {timestep!r}")
+    if timestep < MIN_TIMESTEP:
+        raise rd.fail("timestep_s", f"must be >= {MIN_TIMESTEP:g} s, got {timestep!r}")
+    if duration > MAX_DURATION:
+        raise rd.fail(
+            "duration_s", f"must be <= {MAX_DURATION:g} s (about 28 hours), got {duration!r}"
+        )
     control_period = rd.number(raw, "control_period_s", "", timestep, positive=True)
     assert control_period is not None
     hold = round(control_period / timestep)
@@ -277,6 +287,14 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
         )
     if duration < control_period:
         raise rd.fail("duration_s", f"must be >= control_period_s, got {duration!r}")
+    periods = round(duration / control_period)
+    if abs(periods * control_period - duration) > 1e-9 * duration:
+        # Rounding it silently would run another duration than the one asked for.
+        raise rd.fail(
+            "duration_s",
+            f"must be a whole number of control periods ({control_period!r} s), got "
+            f"{duration!r} s (nearest: {periods * control_period:.10g} s)",
+        )
 
     ini = rd.table(raw.get("initial"), "initial")
     rd.known(ini, "initial.", tuple(_INITIAL))
@@ -287,9 +305,12 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
     pl = rd.table(raw.get("plant"), "plant")
     rd.known(pl, "plant.", _PLANT_KEYS)
     defaults = PlantParams()
-    plant = PlantParams(
-        **{k: rd.num(pl, k, "plant.", getattr(defaults, k), positive=True) for k in _PLANT_KEYS}
-    )
+    try:
+        plant = PlantParams(
+            **{k: rd.num(pl, k, "plant.", getattr(defaults, k), positive=True) for k in _PLANT_KEYS}
+        )
+    except ParameterError as exc:
+        raise rd.fail(f"plant.{exc.key}", exc.rule) from None
 
     ctrl = rd.table(raw.get("controller"), "controller")
     rd.known(ctrl, "controller.", ("type", "ppc", "lqr", "custom"))
@@ -398,6 +419,15 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
 # ---------------------------------------------------------------- overrides and the registry
 
 
+def check_name(name: Any, source: str) -> str:
+    """``name`` if it is a valid scenario or sweep name, else a :class:`ScenarioError`."""
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
+        raise ScenarioError(
+            source, "name", f"must be letters, digits, '-', '_' or '.', got {name!r}"
+        )
+    return name
+
+
 def _parse_value(text: str) -> Any:
     try:
         return tomllib.loads(f"v = {text}")["v"]
@@ -457,7 +487,8 @@ def read_toml(path: Path) -> tuple[str, dict[str, Any]]:
     """The file's text and its parsed table; unreadable or malformed input is a ScenarioError."""
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # utf-8-sig: an editor's byte-order mark is not part of the TOML.
+        text = path.read_text(encoding="utf-8-sig")
         return text, tomllib.loads(text)
     except OSError as exc:
         raise ScenarioError(source, "file", f"cannot read: {exc.strerror}") from None

@@ -121,7 +121,17 @@ def make_controller(scenario: Scenario, plant: Plant) -> tuple[Controller, str]:
         return PPC(spec.ppc), "ppc"
     if spec.type == "lqr":
         A, B = plant.linearize(control_period=scenario.control_period)
-        return LQR.design(A, B, spec.lqr), "lqr"
+        try:
+            return LQR.design(A, B, spec.lqr), "lqr"
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            # Valid weights on a valid plant can still be a problem the solver cannot solve.
+            from segway_mj.scenario import ScenarioError
+
+            raise ScenarioError(
+                scenario.source,
+                "controller.lqr",
+                f"no LQR design for these weights and this plant (Riccati solver: {exc})",
+            ) from None
     cls = load_controller_class(spec.type)
     try:
         return cls(**dict(spec.custom)), spec.type

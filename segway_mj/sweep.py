@@ -147,8 +147,10 @@ def load(ref: str | Path) -> Sweep:
     controller = raw.get("controller")
     if controller is not None and not isinstance(controller, str):
         raise ScenarioError(source, "controller", "must be 'ppc' or 'lqr'")
+    # The name is the results file's (runs/NAME.parquet): no '/' or '..' out of runs/.
+    name = scenario_mod.check_name(raw.get("name", path.stem), source)
     return Sweep(
-        name=str(raw.get("name", path.stem)),
+        name=name,
         description=str(raw.get("description", "")),
         source=source,
         base=base,

@@ -256,7 +256,7 @@ def test_run_keeps_an_older_log_until_the_new_one_is_finished(
             time.sleep(0.02)
         assert target.read_bytes() == b"the previous run's log"
     finally:
-        out, err = proc.communicate(timeout=120)
+        _out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     cols, meta = read_log(target)
     assert len(cols["t"]) == 20000 and meta["run"]["status"] == "completed"

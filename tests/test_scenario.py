@@ -119,9 +119,9 @@ def test_expect_degrees_and_defaults(tmp_path: Path) -> None:
 
 
 def test_control_period_multiple_of_timestep(tmp_path: Path) -> None:
-    sc = load(write(tmp_path, "timestep_s = 0.001\ncontrol_period_s = 0.003\nduration_s = 1\n"))
+    sc = load(write(tmp_path, "timestep_s = 0.001\ncontrol_period_s = 0.003\nduration_s = 0.999\n"))
     assert sc.hold == 3
-    assert sc.steps == 1000
+    assert sc.steps == 999
 
 
 # ---------------------------------------------------------------- --set overrides

@@ -46,7 +46,7 @@ def wait_until_running(proc: subprocess.Popen[str], log: Path) -> None:
 
 
 def assert_interrupted(proc: subprocess.Popen[str], log: Path, signum: int) -> None:
-    out, err = proc.communicate(timeout=60)
+    _out, err = proc.communicate(timeout=60)
     assert proc.returncode == 128 + signum, (proc.returncode, err)
     assert "Traceback" not in err
     assert err.splitlines() == [
@@ -108,7 +108,7 @@ def test_nohup_keeps_sighup_ignored(tmp_path: Path) -> None:
     )
     wait_until_running(proc, log)
     os.kill(proc.pid, signal.SIGHUP)
-    out, err = proc.communicate(timeout=60)
+    _out, err = proc.communicate(timeout=60)
     assert proc.returncode == 1, err  # 4 s are too short to settle: [expect] missed, no signal
     cols, meta = read_log(log)
     assert meta["run"]["status"] == "completed" and len(cols["t"]) == 4000

@@ -18,6 +18,16 @@ import scipy.linalg
 
 from segway_mj.errors import ParameterError
 
+# Weights the Riccati solver handles on every plant of the validated ranges' bulk; their
+# ratio is what shapes the design, so nine decades of R and eight of Q are plenty.
+LQR_RANGES: dict[str, tuple[float, float]] = {
+    "q_theta": (0.0, 1e8),
+    "q_theta_dot": (0.0, 1e8),
+    "q_wheel": (0.0, 1e8),
+    "q_wheel_rate": (0.0, 1e8),
+    "r": (1e-12, 1e6),
+}
+
 
 @dataclass(frozen=True)
 class LQRWeights:
@@ -40,10 +50,15 @@ class LQRWeights:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ParameterError(f.name, f"must be a finite number >= 0, got {v!r}")
-        if self.r <= 0:
-            raise ParameterError("r", f"must be > 0, got {self.r!r}")
+            if v < 0:
+                raise ParameterError(f.name, f"must be a finite number >= 0, got {v!r}")
+            if f.name == "r" and not v > 0:
+                raise ParameterError("r", f"must be > 0, got {v!r}")
+            low, high = LQR_RANGES[f.name]
+            if not low <= v <= high:
+                raise ParameterError(f.name, f"must be in [{low:g}, {high:g}], got {v!r}")
 
     @property
     def Q(self) -> np.ndarray:
