@@ -223,7 +223,9 @@ def _dispatch(args: argparse.Namespace) -> int:
 def _list() -> int:
     scenarios = _load_registry()
     if not scenarios:
-        raise ScenarioError(str(scenario_mod.SCENARIO_DIR), "scenarios", "no *.toml files here")
+        raise ScenarioError(
+            str(scenario_mod.SCENARIO_DIR), "scenarios", "no *.toml file here that loads"
+        )
     width = max(len(s.name) for s in scenarios)
     tags_w = max(len(",".join(s.tags)) for s in scenarios)
     for s in scenarios:
@@ -234,7 +236,7 @@ def _list() -> int:
 def _load_registry() -> list[Scenario]:
     """Every scenario of the folder that loads; one warning line per file that does not."""
     out = []
-    for path in scenario_mod.known_scenarios().values():
+    for path in scenario_mod.known_scenarios(scenario_mod.SCENARIO_DIR).values():
         try:
             out.append(scenario_mod.load(path))
         except ScenarioError as exc:
@@ -523,7 +525,7 @@ def _check(args: argparse.Namespace) -> int:
     if args.scenarios:
         scenarios = [_load(ref, args) for ref in args.scenarios]
     else:
-        refs = [s.name for s in _load_registry() if "ci" in s.tags]
+        refs = [s.source for s in _load_registry() if "ci" in s.tags]
         if not refs:
             raise ScenarioError(str(scenario_mod.SCENARIO_DIR), "tags", "no scenario tagged 'ci'")
         scenarios = [_load(ref, args) for ref in refs]

@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 
 from segway_mj.cli import main
+from segway_mj.controllers.lqr import LQR_RANGES
+from segway_mj.dynamics import PLANT_RANGES
 from segway_mj.scenario import SCENARIO_DIR, load_all
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"  # the MCAP file format's magic bytes
@@ -349,3 +351,112 @@ def test_an_unwritable_log_path_is_one_line_exit_2(capsys: pytest.CaptureFixture
     assert err.startswith("segway-mj: error: --mcap: /proc/segway-mj-test/x.mcap: ")
     assert "cannot write there: cannot create the folder /proc/segway-mj-test" in err
     assert len(err.splitlines()) == 1
+
+
+# ---------------------------------------------------------------- the extremes of every range
+
+EXTREMES = [
+    *(
+        pytest.param("ppc", f"plant.{key}={value!r}", id=f"plant.{key}={value:g}")
+        for key, (low, high, _) in PLANT_RANGES.items()
+        for value in (low, high)
+    ),
+    *(
+        pytest.param("lqr", f"controller.lqr.{key}={value!r}", id=f"lqr.{key}={value:g}")
+        for key, (low, high) in LQR_RANGES.items()
+        for value in (low, high)
+    ),
+]
+
+
+@pytest.mark.parametrize(("controller", "assignment"), EXTREMES)
+def test_the_extremes_of_every_range_really_run(
+    controller: str, assignment: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["run", "paper-fig2", "--controller", controller, "--set", assignment]
+    assert cli(*argv, "--set", "duration_s=0.5", "--no-log") in (0, 1)
+    captured = capsys.readouterr()
+    assert captured.err == "", captured.err
+    assert re.search(r"verdict\s+(PASS|FAIL)\b", captured.out), captured.out
+
+
+def test_an_lqr_design_the_solver_cannot_make_is_one_line(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    corner = ["plant.m=1e-3", "plant.M=1e-3", "plant.l=1e-3", "plant.r=1e-3"]
+    corner += ["plant.Iw=1e5", "plant.Ib=1e5"]  # each in range, together ill-posed for the DARE
+    argv = ["run", "paper-fig2", "--controller", "lqr", "--no-log"]
+    assert cli(*argv, *(x for a in corner for x in ("--set", a))) == 2
+    captured = capsys.readouterr()
+    (line,) = captured.err.splitlines()
+    assert line.startswith("segway-mj: error: ") and ": controller.lqr: " in line, line
+    assert captured.out == ""
+
+
+# ---------------------------------------------------------------- rough edges
+
+
+def test_mcap_with_no_log_is_an_error(out: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli("run", "paper-fig2", "--no-log", "--mcap", out / "x.mcap") == 2
+    (line,) = capsys.readouterr().err.splitlines()
+    assert "--mcap" in line and "--no-log" in line
+    assert list(out.iterdir()) == []
+
+
+def test_a_fall_is_printed_as_fell(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["run", "torque-limit", "--controller", "lqr", "--no-log", "--set", "duration_s=3"]
+    assert cli(*argv) == 1
+    stdout = capsys.readouterr().out
+    assert re.search(r"status\s+fell at t = \d+\.\d{3} s", stdout), stdout
+    assert "diverged" not in stdout.split("status", 1)[1].splitlines()[0]
+
+
+def test_event_times_are_on_the_physics_step(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli("run", "paper-fig6b", "--no-log", "--set", "timestep_s=0.0005") == 1
+    events = [line for line in capsys.readouterr().out.splitlines() if "event" in line]
+    assert events
+    for line in events:
+        t = re.search(r"t = (\d+\.\d+) s", line)
+        assert t is not None and len(t.group(1).split(".")[1]) == 4, line  # 0.5 ms: 4 decimals
+
+
+def test_never_settling_prints_never(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["run", "paper-fig6a", "--no-log", "--set", "duration_s=1"]
+    assert cli(*argv, "--set", "expect.max_settle_time_s=0.5") == 1
+    stdout = capsys.readouterr().out
+    assert "inf" not in stdout and "settle time never" in stdout, stdout
+
+
+@pytest.fixture
+def registry(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A scenario folder with one quick good scenario and one broken file."""
+    from segway_mj import scenario as scenario_mod
+
+    folder = tmp_path / "scenarios"
+    folder.mkdir()
+    (folder / "quick.toml").write_text(
+        'description = "a short run"\ntags = ["ci"]\nduration_s = 0.5\n', encoding="utf-8"
+    )
+    (folder / "broken.toml").write_text("duration_s = = 3\n", encoding="utf-8")
+    monkeypatch.setattr(scenario_mod, "SCENARIO_DIR", folder)
+    return folder
+
+
+def test_list_skips_a_broken_file_with_one_warning(
+    registry: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli("list") == 0
+    captured = capsys.readouterr()
+    assert row(captured.out, "quick")
+    (warning,) = captured.err.splitlines()
+    assert warning.startswith("segway-mj: warning: skipped: ") and "broken.toml:1" in warning
+
+
+def test_check_without_names_skips_a_broken_file(
+    registry: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli("check") == 0
+    captured = capsys.readouterr()
+    assert "pass" in row(captured.out, "quick").split()
+    (warning,) = captured.err.splitlines()
+    assert "broken.toml" in warning

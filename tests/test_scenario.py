@@ -373,3 +373,62 @@ def test_missing_scenario_file(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError) as info:
         load(str(tmp_path / "nope.toml"))
     assert "nope.toml" in str(info.value)
+
+
+# ---------------------------------------------------------------- physical ranges and limits
+
+
+def test_every_plant_key_has_a_range() -> None:
+    from dataclasses import fields
+
+    from segway_mj.dynamics import PLANT_RANGES, PlantParams
+
+    assert set(PLANT_RANGES) == {f.name for f in fields(PlantParams)}
+
+
+@pytest.mark.parametrize(
+    ("assignment", "key"),
+    [
+        ("plant.m=1e-300", "plant.m"),  # MuJoCo's mass error, before
+        ("plant.m=1e300", "plant.m"),  # an OverflowError, before
+        ("plant.l=1e3", "plant.l"),
+        ("plant.g=1e-9", "plant.g"),
+        ("plant.tau_max=1e12", "plant.tau_max"),
+        ("controller.lqr.r=1e12", "controller.lqr.r"),  # LinAlgError in the DARE, before
+        ("controller.lqr.q_theta=1e20", "controller.lqr.q_theta"),
+    ],
+)
+def test_a_value_outside_its_physical_range_is_refused(assignment: str, key: str) -> None:
+    exc = load_error(SCENARIO_DIR / "paper-fig2.toml", [assignment])
+    assert_names(exc, "--set", key, "must be in [")
+
+
+def test_duration_has_an_upper_limit(tmp_path: Path) -> None:
+    exc = load_error(write(tmp_path, "duration_s = 1e9\n"))
+    assert_names(exc, str(tmp_path / "bad.toml"), "duration_s", "must be <= 100000 s")
+
+
+def test_duration_must_be_whole_control_periods(tmp_path: Path) -> None:
+    path = write(tmp_path, "control_period_s = 0.01\nduration_s = 1.005\n")
+    exc = load_error(path)
+    assert_names(exc, str(path), "duration_s", "whole number of control periods", "1.0")
+    assert load(write(tmp_path, "control_period_s = 0.01\nduration_s = 1.01\n", "ok.toml")).steps
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path: Path) -> None:
+    path = tmp_path / "bom.toml"
+    path.write_bytes(b"\xef\xbb\xbf" + b'name = "bom"\nduration_s = 2.0\n')
+    assert load(path).duration == 2.0
+
+
+def test_a_sweep_name_cannot_leave_runs(tmp_path: Path) -> None:
+    from segway_mj import sweep as sweep_mod
+
+    path = tmp_path / "escape.toml"
+    path.write_text(
+        'name = "../../escaped"\nbase = "paper-fig2"\n[grid]\n"plant.m" = [40.0]\n',
+        encoding="utf-8",
+    )
+    with pytest.raises(ScenarioError) as info:
+        sweep_mod.load(path)
+    assert_names(info.value, str(path), "name", "letters, digits")
