@@ -19,7 +19,7 @@ from typing import IO, Any
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
-from segway_mj.outputs import atomic_output, check_output, not_a_file, partial_path
+from segway_mj.outputs import atomic_output, check_output, not_a_file
 from segway_mj.plant import Part
 from segway_mj.scenario import Scenario
 from segway_mj.signals import STOP_SIGNALS, held
@@ -181,9 +181,8 @@ def _frame_transforms(
 class _LogFile:
     """The MCAP file itself: schemas, channels and header metadata up front, blocks, a finish.
 
-    It is written as ``NAME.partial`` and renamed to ``path`` once finished, so a file under
-    the log's own name is always a finished one (a killed writer leaves the partial, which
-    ``recover`` salvages).
+    It is written in place, chunk by chunk, so that whatever kills the writers leaves
+    every flushed chunk under the log's own name for ``recover``.
     """
 
     def __init__(
@@ -247,21 +246,19 @@ class _LogFile:
             self._stream.flush()
             os.fsync(self._stream.fileno())
             self._stream.close()
-            if not_a_file(self.path):  # something else took the name while the run ran
-                raise OSError(None, not_a_file(self.path))
-            os.replace(partial_path(self.path), self.path)
         except BaseException:
             self.abandon()
             raise
 
     def abandon(self) -> None:
-        """A log that cannot be finished is removed: no partial left behind, none renamed."""
+        """A log that cannot be finished (a full disk) is removed: no half-written file stays."""
         try:
             self._stream.close()
         except OSError:
             pass
         try:
-            partial_path(self.path).unlink(missing_ok=True)
+            if not_a_file(self.path) is None:
+                self.path.unlink(missing_ok=True)
         except OSError:
             pass
 
@@ -280,7 +277,7 @@ def _serve(conn: Any, parent_end: Any, stream: IO[bytes], path: Path, *file_args
     except Exception as exc:
         log, error = None, _reason(exc)
         stream.close()
-        partial_path(path).unlink(missing_ok=True)
+        path.unlink(missing_ok=True)
     while True:
         try:
             message = conn.recv()
@@ -316,8 +313,7 @@ class McapSink:
     and writes the log on another core while the simulation runs, so logging costs the
     simulation little more than handing over one block per simulated second. It finishes
     the file even if the simulating process is killed (status ``aborted``). With
-    ``background=False`` the same writer runs in this process. Until it is finished the
-    log is ``NAME.partial``; an existing finished file at ``path`` stays until then.
+    ``background=False`` the same writer runs in this process.
     """
 
     def __init__(self, path: str | Path, *, background: bool = True) -> None:
@@ -346,7 +342,7 @@ class McapSink:
         check_output(self.path, "mcap")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            stream = partial_path(self.path).open("wb")
+            stream = self.path.open("wb")
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
         if not self.background:
@@ -354,7 +350,7 @@ class McapSink:
                 self._log = _LogFile(stream, self.path, *file_args)
             except BaseException:
                 stream.close()
-                partial_path(self.path).unlink(missing_ok=True)
+                self.path.unlink(missing_ok=True)
                 raise
             return
         parent, child = mp.Pipe()

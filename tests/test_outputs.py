@@ -11,7 +11,6 @@ import contextlib
 import os
 import stat
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -233,34 +232,6 @@ def test_run_onto_a_full_disk_leaves_no_partial(
         assert cli("run", "paper-fig2", "--set", "duration_s=5", "--mcap", target) == 2
         one_error_line(capsys, str(target), "No space left on device")
         assert list(disk.iterdir()) == []
-
-
-def test_run_keeps_an_older_log_until_the_new_one_is_finished(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    """While a run is on, its log is NAME.partial; the finished file then replaces the old."""
-    from segway_mj.mcap_log import read_log
-
-    target = tmp_path / "fig2.mcap"
-    target.write_bytes(b"the previous run's log")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--mcap", str(target)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parent.parent)},
-    )
-    try:
-        deadline = time.monotonic() + 30
-        while not partial_path(target).exists() and proc.poll() is None:
-            assert time.monotonic() < deadline
-            time.sleep(0.02)
-        assert target.read_bytes() == b"the previous run's log"
-    finally:
-        _out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
-    cols, meta = read_log(target)
-    assert len(cols["t"]) == 20000 and meta["run"]["status"] == "completed"
-    assert not partial_path(target).exists()
 
 
 @pytest.mark.parametrize("flag", ["--report", "--out"])

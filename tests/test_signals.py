@@ -17,7 +17,6 @@ from pathlib import Path
 import pytest
 
 from segway_mj.mcap_log import read_log
-from segway_mj.outputs import partial_path
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--set", "duration_s=3600"]
@@ -38,8 +37,7 @@ def start(log: Path, *extra: str, **popen: object) -> subprocess.Popen[str]:
 def wait_until_running(proc: subprocess.Popen[str], log: Path) -> None:
     """Until the writer has flushed a few simulated seconds: the run is in progress."""
     deadline = time.monotonic() + 60
-    partial = partial_path(log)
-    while not (partial.exists() and partial.stat().st_size > 150_000):
+    while not (log.exists() and log.stat().st_size > 150_000):
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline, "the run never got going"
         time.sleep(0.02)
@@ -55,7 +53,6 @@ def assert_interrupted(proc: subprocess.Popen[str], log: Path, signum: int) -> N
     cols, meta = read_log(log)  # the normal reader: the file is finished
     assert meta["run"]["status"] == "interrupted"
     assert len(cols["t"]) >= 1000  # at least the second flushed before the signal
-    assert not partial_path(log).exists()
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
