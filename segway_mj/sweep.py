@@ -148,8 +148,10 @@ def load(ref: str | Path) -> Sweep:
     controller = raw.get("controller")
     if controller is not None and not isinstance(controller, str):
         raise ScenarioError(source, "controller", "must be 'ppc' or 'lqr'")
+    # The name is the results file's (runs/NAME.parquet): no '/' or '..' out of runs/.
+    name = scenario_mod.check_name(raw.get("name", path.stem), source)
     return Sweep(
-        name=str(raw.get("name", path.stem)),
+        name=name,
         description=str(raw.get("description", "")),
         source=source,
         base=base,
@@ -335,10 +337,10 @@ def write_results(path: Path, sweep: Sweep, rows: list[dict[str, Any]], complete
     """Parquet, replaced atomically: a reader never sees a half-written file."""
     import pyarrow.parquet as pq
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    pq.write_table(_table(sweep, rows, complete), tmp)
-    tmp.replace(path)
+    from segway_mj.outputs import atomic_output
+
+    with atomic_output(path) as tmp:
+        pq.write_table(_table(sweep, rows, complete), tmp)
 
 
 def read_results(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
