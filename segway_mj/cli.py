@@ -285,8 +285,6 @@ def _rerun_sink(args: argparse.Namespace, sc: Scenario, default_rrd: Path) -> An
     rrd, url = args.rrd, None
     if rrd is not None:
         _check_writable(rrd, "--rrd")
-        if rrd.exists() and not rrd.is_file():  # never written over: a folder, a device, a FIFO
-            raise ScenarioError("--rrd", str(rrd), "not a regular file: give a file name")
     if args.rerun is not None:
         mode, target = args.rerun
         if mode == "connect" and not reachable(target):

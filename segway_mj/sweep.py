@@ -20,6 +20,7 @@ import numpy as np
 
 from segway_mj import scenario as scenario_mod
 from segway_mj.batch import RunSummary, simulate_batch
+from segway_mj.outputs import atomic_output, check_output
 from segway_mj.scenario import Expect, Scenario, ScenarioError
 
 SWEEP_DIR = scenario_mod.SCENARIO_DIR / "sweeps"
@@ -337,8 +338,6 @@ def write_results(path: Path, sweep: Sweep, rows: list[dict[str, Any]], complete
     """Parquet, replaced atomically: a reader never sees a half-written file."""
     import pyarrow.parquet as pq
 
-    from segway_mj.outputs import atomic_output
-
     with atomic_output(path) as tmp:
         pq.write_table(_table(sweep, rows, complete), tmp)
 
@@ -444,8 +443,7 @@ def resume_rows(
     """
     if not output.exists():
         return [], None
-    if not output.is_file():
-        raise ScenarioError(str(output), "output", "not a regular file: give a .parquet file path")
+    check_output(output, "-o")  # a directory, a device or a FIFO is never a results file
     previous, meta = read_results(output)
     old_text = meta.get("segway_mj.sweep", "")
     other = _sweep_name(old_text)
@@ -751,8 +749,7 @@ def plot_path(text: str, name: str) -> Path:
     path = Path(text)
     if text.endswith(("/", os.sep)) or path.is_dir():
         path = path / f"{name}.png"
-    if path.exists() and not path.is_file():
-        raise ScenarioError("--plot", str(path), "not a regular file: give an image file path")
+    check_output(path, "--plot")
     formats = sorted(FigureCanvasBase.get_supported_filetypes())
     fmt = path.suffix[1:].lower()
     if fmt not in formats:

@@ -473,5 +473,6 @@ def test_an_output_that_is_not_a_regular_file_is_refused_before_any_run(
     for target in (folder, fifo):
         assert main(["sweep", str(write(tmp_path)), "-o", str(target)]) == 2
         err = capsys.readouterr().err
-        assert f"{target}: output: not a regular file" in err and len(err.splitlines()) == 1
+        assert f"-o: {target}: is a " in err and "not a regular file" in err
+        assert len(err.splitlines()) == 1
     assert list(folder.iterdir()) == [] and fifo.is_fifo()
