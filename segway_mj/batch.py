@@ -179,22 +179,24 @@ def simulate_batch(
     *,
     nthread: int = 0,
     on_progress: Callable[[float], None] | None = None,
+    cancel: threading.Event | None = None,
 ) -> list[RunSummary]:
     """Run every scenario; returns one summary each, in order.
 
     ``nthread=0`` uses a thread per core; ``nthread=1`` runs them one after another on this
     thread (the sequential reference: any thread count gives the same rows). ``on_progress``
-    gets the fraction of runs done as they finish.
+    gets the fraction of runs done as they finish. Setting ``cancel`` stops the runs in
+    flight within a fraction of a second (they raise :class:`Cancelled`).
     """
     n = len(scenarios)
     if nthread == 1 or n <= 1:
         out = []
         for i, sc in enumerate(scenarios):
-            out.append(run_one(sc))
+            out.append(run_one(sc, cancel))
             if on_progress is not None:
                 on_progress((i + 1) / n)
         return out
-    cancel = threading.Event()
+    cancel = cancel or threading.Event()
     workers = min(n, nthread or os.cpu_count() or 1)
     pool = ThreadPoolExecutor(workers, thread_name_prefix="segway-mj-run")
     try:

@@ -504,14 +504,14 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _need_matplotlib("--plot", args.plot)
         plot_path = sweep_mod.plot_path(args.plot, spec.name)
-    runs = sweep_mod.scenarios(spec)  # every run validated before anything is written
+    ids = sweep_mod.run_ids(spec)  # every run validated before anything is written
     if plot_path is not None and len(set(axes or spec.plot or spec.axes[:2])) < 2:
         raise ScenarioError(spec.source, "plot", "--plot needs two swept keys")
     output = args.output or Path("runs") / f"{spec.name}.parquet"
     _check_writable(output, "-o")
     if plot_path is not None:
         _check_writable(plot_path, "--plot")
-    _, note = sweep_mod.resume_rows(spec, output, runs)  # refuses a file it would cut down
+    _, note = sweep_mod.resume_state(spec, output, ids)  # refuses a file it would cut down
     if note is not None:
         _warn(note)
     client = None
@@ -521,7 +521,7 @@ def _sweep(args: argparse.Namespace) -> int:
         runner = sweep_mod.local_runner(args.workers)
     try:
         parallel = 2 * len(client.nthreads()) if client is not None else args.workers
-        result = sweep_mod.run_sweep(spec, output, runner, workers=parallel, runs=runs)
+        result = sweep_mod.run_sweep(spec, output, runner, workers=parallel, ids=ids)
     finally:
         if client is not None:
             client.close()

@@ -510,8 +510,19 @@ def load(
 ) -> Scenario:
     """Load, override and validate a scenario; raises :class:`ScenarioError` on bad input."""
     path = Path(ref) if isinstance(ref, Path) else resolve_path(ref, directory)
-    source = str(path)
     text, raw = read_toml(path)
+    return load_raw(raw, str(path), text, overrides, controller=controller)
+
+
+def load_raw(
+    raw: dict[str, Any],
+    source: str,
+    text: str,
+    overrides: list[str] | tuple[str, ...] = (),
+    *,
+    controller: str | None = None,
+) -> Scenario:
+    """:func:`load` of a file already read (``raw`` its parsed table, changed in place)."""
     for assignment in overrides:
         apply_set(raw, assignment)
     if controller is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import itertools
 import json
@@ -9,9 +10,17 @@ import math
 import multiprocessing as mp
 import os
 import re
+import shutil
+import threading
 import tomllib
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    Future,
+    ProcessPoolExecutor,
+    ThreadPoolExecutor,
+    wait,
+)
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -19,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from segway_mj import scenario as scenario_mod
-from segway_mj.batch import RunSummary, simulate_batch
+from segway_mj.batch import Cancelled, RunSummary, error_summary, is_compiled, simulate_batch
 from segway_mj.outputs import atomic_output, check_output
 from segway_mj.scenario import Expect, Scenario, ScenarioError
 
@@ -168,32 +177,40 @@ def load(ref: str | Path) -> Sweep:
     )
 
 
-def scenarios(sweep: Sweep) -> list[Scenario]:
-    """Every run's scenario, validated like a file (a bad key names the sweep and the key)."""
+def iter_scenarios(sweep: Sweep) -> Iterator[Scenario]:
+    """Every run's scenario, in order, validated like a file (a bad key names the sweep and
+    the key); made one at a time, so a sweep of any size holds one chunk of them."""
     try:  # the base and the fixed overrides alone first: their errors are not a point's
         base = scenario_mod.load(sweep.base, list(sweep.fixed), controller=sweep.controller)
     except ScenarioError as exc:
         key = "set" if exc.source == "--set" else "base"
         raise ScenarioError(sweep.source, key, f"{exc.source}: {exc.key}: {exc.rule}") from None
-    out = []
+    path = scenario_mod.resolve_path(sweep.base)
+    text, raw = scenario_mod.read_toml(path)  # read once, copied per run
+    del base
     for point in sweep.points:
         try:
-            out.append(
-                scenario_mod.load(sweep.base, sweep.overrides(point), controller=sweep.controller)
+            yield scenario_mod.load_raw(
+                copy.deepcopy(raw),
+                str(path),
+                text,
+                sweep.overrides(point),
+                controller=sweep.controller,
             )
         except ScenarioError as exc:
             where = ", ".join(f"{k}={v!r}" for k, v in zip(sweep.axes, point, strict=True))
             source = sweep.source if exc.source == "--set" else exc.source
             raise ScenarioError(source, exc.key, f"{exc.rule} (at {where})") from None
-    for sc in (base, *out):
-        if sc.controller.type not in ("ppc", "lqr"):
-            raise ScenarioError(
-                sweep.source,
-                "controller.type",
-                f"a sweep runs ppc or lqr, not {sc.controller.type!r} (run a module:Class "
-                "controller with segway-mj run or check)",
-            )
-    return out
+
+
+def scenarios(sweep: Sweep) -> list[Scenario]:
+    """:func:`iter_scenarios` as a list."""
+    return list(iter_scenarios(sweep))
+
+
+def run_ids(sweep: Sweep) -> list[str]:
+    """Every run's :func:`run_id`, in order: validates every run, keeps none of them."""
+    return [run_id(sc) for sc in iter_scenarios(sweep)]
 
 
 def run_id(sc: Scenario) -> str:
@@ -211,53 +228,104 @@ def run_id(sc: Scenario) -> str:
 
 
 Progressed = Callable[[float], None]
-Runner = Callable[[list[list[Scenario]], Progressed], Iterator[tuple[int, list[RunSummary]]]]
+Chunks = Iterator[tuple[int, list[Scenario]]]
+Runner = Callable[[Chunks, Progressed], Iterator[tuple[int, list[RunSummary]]]]
 
 
 def local_runner(workers: int = 0) -> Runner:
-    """Chunks on this machine: ``workers`` processes (0: one per core), each stepping its
-    chunk as one batch; 1 runs them here, one chunk after another (the sequential sweep).
-
-    A process per core beats one batch on a thread per core here: the law's numpy work
-    between steps is serial in a process, so two processes keep both cores busy.
-    """
+    """Chunks on this machine. ``workers`` (0: one per core) threads of this process run
+    compiled laws (they release the GIL: the cores run in parallel); a chunk with a Python
+    (``module:Class``) controller goes to a process per worker instead. ``workers=1`` runs
+    the chunks here, one after another (the sequential sweep)."""
     workers = workers or os.cpu_count() or 1
 
-    def run(
-        chunks: list[list[Scenario]], progressed: Progressed
-    ) -> Iterator[tuple[int, list[RunSummary]]]:
+    def run(chunks: Chunks, progressed: Progressed) -> Iterator[tuple[int, list[RunSummary]]]:
         if workers == 1:
-            for i, chunk in enumerate(chunks):
+            for i, chunk in chunks:
 
                 def part(f: float, n: int = len(chunk)) -> None:
                     progressed(f * n)
 
                 yield i, simulate_batch(chunk, nthread=1, on_progress=part)
             return
-        # fork starts a worker in milliseconds, spawn in about a second of imports; the
-        # workers only step MuJoCo and numpy, so fork's caveats about threads do not bite.
-        method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        pool = ProcessPoolExecutor(workers, mp_context=mp.get_context(method))
-        futures = {pool.submit(_remote_chunk, chunk): i for i, chunk in enumerate(chunks)}
+        threads = ThreadPoolExecutor(workers, thread_name_prefix="segway-mj-sweep")
+        processes: ProcessPoolExecutor | None = None
+        cancel = threading.Event()
+
+        def submit(chunk: list[Scenario]) -> Future[list[RunSummary]]:
+            nonlocal processes
+            if all(is_compiled(sc) for sc in chunk):
+                return threads.submit(simulate_batch, chunk, nthread=1, cancel=cancel)
+            if processes is None:
+                # fork starts a worker in milliseconds; the workers only run MuJoCo, numpy
+                # and the user's controller.
+                method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+                processes = ProcessPoolExecutor(workers, mp_context=mp.get_context(method))
+            return processes.submit(_remote_chunk, chunk)
+
         finished = False
         try:
-            for future in as_completed(futures):
-                yield futures[future], future.result()
+            yield from _bounded(chunks, submit, 2 * workers)
             finished = True
         finally:
-            # On Ctrl-C: what finished was handed over; stop the rest now, not after it.
-            pool.shutdown(wait=finished, cancel_futures=True)
-            if not finished:
-                for proc in list(getattr(pool, "_processes", {}).values()):
-                    proc.terminate()
+            # On Ctrl-C: what finished was handed over; the runs in flight stop now.
+            cancel.set()
+            threads.shutdown(wait=True, cancel_futures=True)
+            if processes is not None:
+                procs = list((getattr(processes, "_processes", None) or {}).values())
+                processes.shutdown(wait=finished, cancel_futures=True)
+                if not finished:
+                    for proc in procs:
+                        proc.terminate()
 
     return run
 
 
+def _first_done(futures: Any) -> Any:
+    return wait(futures, return_when=FIRST_COMPLETED).done
+
+
+def _bounded(
+    chunks: Chunks,
+    submit: Callable[[list[Scenario]], Any],
+    inflight: int,
+    first_done: Callable[[Any], Any] = _first_done,
+) -> Iterator[tuple[int, list[RunSummary]]]:
+    """Submit chunks, at most ``inflight`` at a time, and yield each as it finishes: the
+    workers never wait for the next chunk, and a sweep of any size holds a few chunks."""
+    pending: dict[Any, tuple[int, int]] = {}
+    source = iter(chunks)
+    exhausted = False
+    while True:
+        while not exhausted and len(pending) < inflight:
+            item = next(source, None)
+            if item is None:
+                exhausted = True
+                break
+            index, chunk = item
+            pending[submit(chunk)] = (index, len(chunk))
+        if not pending:
+            return
+        for future in first_done(list(pending)):
+            index, size = pending.pop(future)
+            yield index, _chunk_result(future, size)
+
+
+def _chunk_result(future: Any, size: int) -> list[RunSummary]:
+    """A chunk's rows; a chunk whose worker failed as a whole gives error rows (the sweep
+    goes on). Ctrl-C and a cancelled run are not results: they propagate."""
+    try:
+        result: list[RunSummary] = future.result()
+        return result
+    except (KeyboardInterrupt, Cancelled):
+        raise
+    except Exception as exc:
+        return [error_summary(f"worker failed: {type(exc).__name__}: {exc}")] * size
+
+
 def chunk_size(sweep: Sweep, remaining: int, workers: int) -> int:
     """Runs per chunk: at most the sweep's ``chunk``, and about four chunks per worker, so
-    that results land (and survive a Ctrl-C) while the sweep runs. Bigger chunks amortize
-    the law's per-step numpy work better; smaller ones save more often."""
+    that results land (and survive a Ctrl-C) while the sweep runs."""
     workers = workers or os.cpu_count() or 1
     return max(1, min(sweep.chunk, -(-remaining // (4 * workers))))
 
@@ -296,7 +364,8 @@ def cluster_runner(address: str, timeout: float = 10.0) -> tuple[Runner, Any]:
     """Chunks of runs as tasks on a Dask distributed scheduler at ``address``."""
     check_cluster_address(address)
     try:
-        from dask.distributed import Client, as_completed
+        from dask.distributed import Client
+        from dask.distributed import wait as dask_wait
     except ImportError:
         raise ScenarioError(
             "--cluster", address, "needs dask: pip install -e '.[cluster]'"
@@ -306,14 +375,14 @@ def cluster_runner(address: str, timeout: float = 10.0) -> tuple[Runner, Any]:
     except (OSError, TimeoutError, ValueError) as exc:  # ValueError: an address Dask refuses
         raise ScenarioError("--cluster", address, f"cannot reach the scheduler ({exc})") from None
 
-    def run(
-        chunks: list[list[Scenario]], progressed: Progressed
-    ) -> Iterator[tuple[int, list[RunSummary]]]:
-        futures = {
-            client.submit(_remote_chunk, chunk, pure=False): i for i, chunk in enumerate(chunks)
-        }
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+    def run(chunks: Chunks, progressed: Progressed) -> Iterator[tuple[int, list[RunSummary]]]:
+        inflight = 2 * max(1, sum(client.nthreads().values()))
+        yield from _bounded(
+            chunks,
+            lambda chunk: client.submit(_remote_chunk, chunk, pure=False),
+            inflight,
+            lambda futures: dask_wait(futures, return_when="FIRST_COMPLETED").done,
+        )
 
     return run, client
 
@@ -332,6 +401,75 @@ def _table(sweep: Sweep, rows: list[dict[str, Any]], complete: bool) -> Any:
         b"segway_mj.runs": str(len(sweep.points)).encode(),
     }
     return table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
+
+
+def parts_dir(output: Path) -> Path:
+    """Where a running sweep keeps its finished chunks (one Parquet file each) until they are
+    merged into ``output``; a killed sweep's parts are merged by the next run."""
+    return output.with_name(output.name + ".parts")
+
+
+def _write_part(output: Path, rows: list[dict[str, Any]]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    folder = parts_dir(output)
+    folder.mkdir(parents=True, exist_ok=True)
+    index = 1 + max((int(p.stem) for p in folder.glob("*.parquet") if p.stem.isdigit()), default=0)
+    with atomic_output(folder / f"{index:08d}.parquet") as tmp:
+        pq.write_table(pa.Table.from_pylist(rows), tmp)
+
+
+def _stored_tables(output: Path) -> list[Any]:
+    """The results file's table (if any) and every finished part's, unmerged."""
+    import pyarrow.parquet as pq
+
+    tables = []
+    paths = [output] if output.is_file() else []
+    paths += sorted(parts_dir(output).glob("*.parquet")) if parts_dir(output).is_dir() else []
+    for path in paths:
+        try:
+            tables.append(pq.read_table(path))
+        except Exception as exc:
+            raise ScenarioError(str(path), "file", f"not a results file ({exc})") from None
+    return tables
+
+
+def merge_results(
+    output: Path,
+    sweep: Sweep,
+    order: Mapping[str, int],
+    *,
+    expects: Mapping[str, Expect] | None = None,
+) -> int:
+    """Write ``output`` from its previous rows and the finished parts, in the sweep's run
+    order (``order``: run id → index), replaced atomically; then remove the parts. With
+    ``expects`` (run id → its ``[expect]``), the ``[expect]`` columns are recomputed.
+    Returns the number of rows."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    tables = [t.replace_schema_metadata(None) for t in _stored_tables(output) if t.num_rows]
+    if tables:
+        table = pa.concat_tables(tables, promote_options="permissive")
+        if expects is not None:
+            rows = [{**r, **expect_columns(r, expects[r["run_id"]])} for r in table.to_pylist()]
+            table = pa.Table.from_pylist(rows)
+        ids = table.column("run_id").to_pylist()
+        table = table.take(sorted(range(len(ids)), key=lambda i: order.get(ids[i], len(order))))
+    else:
+        table = pa.table({})
+    complete = table.num_rows == len(order)
+    meta = {
+        b"segway_mj.sweep": sweep.text.encode(),
+        b"segway_mj.sweep_source": sweep.source.encode(),
+        b"segway_mj.complete": b"true" if complete else b"false",
+        b"segway_mj.runs": str(len(sweep.points)).encode(),
+    }
+    with atomic_output(output) as tmp:
+        pq.write_table(table.replace_schema_metadata(meta), tmp)
+    shutil.rmtree(parts_dir(output), ignore_errors=True)
+    return int(table.num_rows)
 
 
 def write_results(path: Path, sweep: Sweep, rows: list[dict[str, Any]], complete: bool) -> None:
@@ -431,31 +569,40 @@ def failure_kinds(r: Mapping[str, Any]) -> list[str]:
     return [_FAILURE_KIND.match(f).group(1) for f in reasons.split("; ") if f]  # type: ignore[union-attr]
 
 
-def resume_rows(
-    sweep: Sweep, output: Path, scs: Sequence[Scenario]
-) -> tuple[list[dict[str, Any]], str | None]:
-    """The rows of ``output`` this sweep resumes from, and a note when its file changed.
+def resume_state(sweep: Sweep, output: Path, ids: Sequence[str]) -> tuple[set[str], str | None]:
+    """The run ids ``output`` (and a stopped sweep's parts) already hold, and a note when
+    the sweep file changed since.
 
     A results file whose rows this sweep would not all keep (its ``set``, grid or base edited
     under the same name) is refused rather than cut down: a night's runs are never dropped
     because of an edit. Rows of runs that are still in the sweep (an extended grid, an edited
     description) are kept and their ``[expect]`` columns recomputed.
     """
-    if not output.exists():
-        return [], None
-    check_output(output, "-o")  # a directory, a device or a FIFO is never a results file
-    previous, meta = read_results(output)
-    old_text = meta.get("segway_mj.sweep", "")
+    import pyarrow.parquet as pq
+
+    if output.exists() or os.path.lexists(output):
+        check_output(output, "-o")  # a directory, a device or a FIFO is never a results file
+    old_text = ""
+    if output.is_file():
+        try:
+            meta = pq.read_schema(output).metadata or {}
+        except Exception as exc:
+            raise ScenarioError(str(output), "file", f"not a results file ({exc})") from None
+        old_text = meta.get(b"segway_mj.sweep", b"").decode()
+    stored = [t.column("run_id").to_pylist() for t in _stored_tables(output) if t.num_rows]
+    previous = [rid for column in stored for rid in column]
+    if not previous:
+        return set(), None
     other = _sweep_name(old_text)
-    if previous and other not in (None, sweep.name):
+    if other not in (None, sweep.name):
         raise ScenarioError(
             str(output),
             "output",
             f"holds the results of sweep {other!r}, not {sweep.name!r}: choose another -o",
         )
-    by_id = {run_id(sc): sc for sc in scs}
-    stale = [r for r in previous if r.get("run_id") not in by_id]
-    changed = _changes(old_text, sweep.text)
+    wanted = set(ids)
+    stale = [rid for rid in previous if rid not in wanted]
+    changed = _changes(old_text, sweep.text) if old_text else "unknown"
     if stale:
         raise ScenarioError(
             str(output),
@@ -464,14 +611,13 @@ def resume_rows(
             f"{sweep.name!r} does not have ({changed}); resuming would drop them: "
             "use another -o, or delete the file to start over",
         )
-    rows = [{**r, **expect_columns(r, by_id[r["run_id"]].expect)} for r in previous]
     note = None
-    if previous and old_text != sweep.text:
+    if old_text and old_text != sweep.text:
         note = (
             f"{output}: the sweep file changed since it was written ({changed}); "
-            f"its {len(rows)} runs are still in the sweep and are kept"
+            f"its {len(previous)} runs are still in the sweep and are kept"
         )
-    return rows, note
+    return set(previous), note
 
 
 def _changes(old_text: str, new_text: str) -> str:
@@ -498,23 +644,35 @@ def run_sweep(
     *,
     progress: bool = True,
     workers: int = 1,
-    runs: list[Scenario] | None = None,
+    ids: Sequence[str] | None = None,
 ) -> dict[str, Any]:
-    """Run what ``output`` does not hold yet, writing it after every chunk; returns counts.
+    """Run what ``output`` does not hold yet; returns counts and the results' rows.
 
-    Ctrl-C stops it with every finished chunk kept; the same command resumes.
+    Each finished chunk is written at once (a part file beside ``output``); the parts are
+    merged into ``output`` when the sweep ends, is stopped (Ctrl-C, SIGTERM) or fails, or,
+    after a SIGKILL, when the same command runs again and resumes. Scenarios are made chunk
+    by chunk, so a sweep of any size holds a few chunks of them and of their summaries.
     """
     from segway_mj.progress import Progress
 
-    scs = runs if runs is not None else scenarios(sweep)
-    ids = [run_id(sc) for sc in scs]
-    rows, _ = resume_rows(sweep, output, scs)
-    done = {r["run_id"] for r in rows}
+    ids = list(ids) if ids is not None else run_ids(sweep)
+    order = {rid: i for i, rid in enumerate(ids)}
+    done, note = resume_state(sweep, output, ids)
+    recompute = note is not None
     todo = [i for i, rid in enumerate(ids) if rid not in done]
     size = chunk_size(sweep, len(todo), workers)  # ``workers``: how many chunks run at once
-    chunks_idx = [todo[i : i + size] for i in range(0, len(todo), size)]
-    chunks = [[scs[i] for i in c] for c in chunks_idx]
+    maker = _Maker(sweep)
+    in_flight: dict[int, tuple[list[int], list[Scenario]]] = {}
+
+    def chunks() -> Chunks:
+        for ci, start in enumerate(range(0, len(todo), size)):
+            idx = todo[start : start + size]
+            scs = [maker.make(i) for i in idx]
+            in_flight[ci] = (idx, scs)
+            yield ci, scs
+
     finished = len(ids) - len(todo)
+    total_chunks = -(-len(todo) // size) if todo else 0
     bar = Progress(len(ids), enabled=progress, done=finished)
 
     def progressed(runs_in_chunk: float) -> None:  # the chunk in progress, in runs
@@ -523,24 +681,47 @@ def run_sweep(
     interrupted = False
     written = 0
     try:
-        for ci, summaries in runner(chunks, progressed):
-            for i, s in zip(chunks_idx[ci], summaries, strict=True):
-                rows.append(row(sweep, sweep.points[i], scs[i], s))
-            write_results(output, sweep, _ordered(rows, ids), complete=False)
+        for ci, summaries in runner(chunks(), progressed):
+            idx, scs = in_flight.pop(ci)
+            rows = [
+                row(sweep, sweep.points[i], sc, s)
+                for i, sc, s in zip(idx, scs, summaries, strict=True)
+            ]
+            _write_part(output, rows)
             finished += len(summaries)
             written += 1
-            bar.show(finished, f"{written} of {len(chunks)} chunks written")
+            bar.show(finished, f"{written} of {total_chunks} chunks written")
     except KeyboardInterrupt:
         interrupted = True
-    complete = len(rows) == len(ids)
-    write_results(output, sweep, _ordered(rows, ids), complete=complete)
+    finally:  # every exit path merges what finished into the results file
+        expects = {run_id(sc): sc.expect for sc in iter_scenarios(sweep)} if recompute else None
+        n_rows = merge_results(output, sweep, order, expects=expects)
     return {
         "runs": len(ids),
-        "done": len(rows),
+        "done": n_rows,
         "skipped": len(ids) - len(todo),
         "interrupted": interrupted,
-        "rows": _ordered(rows, ids),
+        "rows": read_results(output)[0],
     }
+
+
+class _Maker:
+    """Makes the scenario of any run of a sweep (the base file read once)."""
+
+    def __init__(self, sweep: Sweep) -> None:
+        self.sweep = sweep
+        self.path = scenario_mod.resolve_path(sweep.base)
+        self.text, self.raw = scenario_mod.read_toml(self.path)
+
+    def make(self, i: int) -> Scenario:
+        sw = self.sweep
+        return scenario_mod.load_raw(
+            copy.deepcopy(self.raw),
+            str(self.path),
+            self.text,
+            sw.overrides(sw.points[i]),
+            controller=sw.controller,
+        )
 
 
 def _sweep_name(text: str) -> str | None:
@@ -549,11 +730,6 @@ def _sweep_name(text: str) -> str | None:
     except tomllib.TOMLDecodeError:
         return None
     return name if isinstance(name, str) else None
-
-
-def _ordered(rows: list[dict[str, Any]], ids: list[str]) -> list[dict[str, Any]]:
-    order = {rid: i for i, rid in enumerate(ids)}
-    return sorted(rows, key=lambda r: order.get(r["run_id"], len(order)))
 
 
 def outcome(r: Mapping[str, Any]) -> str:

@@ -261,13 +261,64 @@ def test_a_results_file_of_another_sweep_is_not_touched(
     assert out.read_bytes() == before
 
 
-def test_a_custom_controller_is_refused_before_any_run(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+PD_SOURCE = """
+class PD:
+    def __init__(self, kp=1500.0, kd=400.0, kv=30.0):
+        self.kp, self.kd, self.kv = kp, kd, kv
+
+    def reset(self, *, control_period):
+        pass
+
+    def __call__(self, t, theta, theta_dot, wheel_angle, wheel_rate):
+        return self.kp * theta + self.kd * theta_dot + self.kv * wheel_rate
+"""
+
+
+def test_a_python_controller_sweeps_on_processes_like_single_runs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    text = SPEC.replace('set = ["duration_s=6"]', 'set = ["duration_s=6"]\ncontroller = "m:PD"')
-    assert main(["sweep", str(write(tmp_path, text)), "-o", str(tmp_path / "o.parquet")]) == 2
-    err = capsys.readouterr().err
-    assert "a sweep runs ppc or lqr" in err and len(err.splitlines()) == 1
+    """A module:Class controller: a process per core gives the rows of the sequential sweep,
+    and each row is what `segway-mj run` of that point measures."""
+    (tmp_path / "pd_law.py").write_text(PD_SOURCE, encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    text = SPEC.replace(
+        'set = ["duration_s=6"]', 'set = ["duration_s=3"]\ncontroller = "pd_law:PD"'
+    )
+    spec = sweep_mod.load(write(tmp_path, text))
+    seq = sweep_mod.run_sweep(
+        spec, tmp_path / "seq.parquet", sweep_mod.local_runner(1), progress=False
+    )
+    par = sweep_mod.run_sweep(
+        spec, tmp_path / "par.parquet", sweep_mod.local_runner(2), progress=False
+    )
+    same(seq["rows"], par["rows"])
+    assert all(r["status"] != "error" for r in seq["rows"]), seq["rows"]
+    for sc, r in zip(sweep_mod.scenarios(spec), seq["rows"], strict=True):
+        s = summarize(simulate(sc))
+        assert (r["settle_time"], r["peak_abs_tau"]) == (s.settle_time, s.peak_abs_tau)
+
+
+def test_a_run_that_cannot_be_designed_is_an_error_row(tmp_path: Path) -> None:
+    """A plant on which the LQR's Riccati equation has no solution, at one point of the
+    grid: that row is an error that says why, and the other runs are done."""
+    corner = ["plant.M=1e-3", "plant.l=1e-3", "plant.r=1e-3", "plant.Iw=1e5", "plant.Ib=1e5"]
+    text = f"""
+name = "ill-posed"
+base = "paper-fig6a"
+controller = "lqr"
+set = ["duration_s=1", {", ".join(f'"{c}"' for c in corner)}]
+
+[grid]
+"plant.m" = [1e-3, 80.0]
+"""
+    spec = sweep_mod.load(write(tmp_path, text, "ill-posed.toml"))
+    out = tmp_path / "o.parquet"
+    rows = sweep_mod.run_sweep(spec, out, sweep_mod.local_runner(0), progress=False)["rows"]
+    assert [r["plant.m"] for r in rows] == [1e-3, 80.0]
+    bad, good = rows
+    assert bad["status"] == "error" and "LinAlgError" in bad["reason"], bad
+    assert not bad["passes_expect"]
+    assert good["status"] != "error"
 
 
 def test_unwritable_outputs_fail_before_any_run(
