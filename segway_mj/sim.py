@@ -164,7 +164,12 @@ def simulate(
         raise ControllerError(f"reset() raised {type(exc).__name__}: {exc}") from exc
     if compiled is not None and not isinstance(compiled, CompiledLaw):
         raise ControllerError(f"compiled() returned {compiled!r}, not a CompiledLaw")
-    run = _Run(scenario, plant, controller, compiled, hook, internals, block)
+    # Rows nobody reads (no sink, no log kept) are not logged: the run goes in long slices
+    # (a fraction of a second each, so Ctrl-C still stops it at once) and keeps its last row.
+    quiet = not sinks and not keep_log
+    run = _Run(
+        scenario, plant, controller, compiled, hook, internals, 100.0 if quiet else block, quiet
+    )
     opened: list[Sink] = []
     blocks: list[dict[str, np.ndarray]] = []
 
@@ -226,6 +231,7 @@ class _Run:
         hook: str,
         internals: bool,
         block: float,
+        quiet: bool = False,
     ) -> None:
         self.scenario, self.plant, self.controller = scenario, plant, controller
         self.compiled, self.hook = compiled, hook
@@ -245,10 +251,11 @@ class _Run:
             self.law,
             nbody=m.nbody,
             chassis=plant.chassis_id,
-            row_capacity=self.chunk // hold + 1,
+            row_capacity=1 if quiet else self.chunk // hold + 1,
         )
         self.controller_failure: str | None = None
         self.last_row: dict[str, float] = {}
+        self.quiet = quiet  # nobody reads the rows but the last
         self._error: BaseException | None = None
 
     # ------------------------------------------------------------ drivers

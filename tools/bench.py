@@ -1,14 +1,17 @@
-"""Benchmark: a scenario's controlled simulation against a bare ``mj_step`` loop, as ratios.
+"""Benchmarks, printed as ratios measured in one run (never as timed tests).
 
-    python tools/bench.py [SCENARIO] [--repeat N]
-    python tools/bench.py sweep [--runs 64] [--repeat N]
+    python tools/bench.py [SCENARIO] [--repeat N]     single runs against bare mj_step
+    python tools/bench.py sweep [--runs 64 512 4096] [--duration S] [--repeat N]
+    python tools/bench.py startup                      cold and warm start of the CLI
+    python tools/bench.py memory [--runs 100000]       peak RSS of a long sweep
+    python tools/bench.py map [--side 100]             one 10,000-run map, timed once
 
-The second form measures sweep throughput (simulated steps per second): the batch engine
-sequentially, on every core, as a process pool, against open-loop ``mujoco.rollout`` on
-every thread (the ceiling).
-
-Each figure is the best of N repetitions, all measured in this one process on the same
-model and the same number of physics steps, so the ratios are comparable across machines.
+Single runs: a scenario's closed loop on each path (the check path, the callback hook, MCAP
+and Rerun logging, a Python controller) against the same number of bare ``mj_step`` calls,
+in MuJoCo's own C loop (``mj_step(m, d, nstep=n)``) and in a Python loop. Sweeps: simulated
+steps per second of the batch engine (one thread, every core), of ``segway-mj sweep``
+itself (results written), against open-loop ``mujoco.rollout`` on every core: the ceiling.
+Each figure is the best of N repetitions, all in this one process on the same model.
 """
 
 from __future__ import annotations
@@ -16,12 +19,17 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
+import os
+import resource
+import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from segway_mj import scenario as scenario_mod
 from segway_mj.cli import main as cli_main
@@ -29,6 +37,15 @@ from segway_mj.mcap_log import McapSink
 from segway_mj.plant import Plant
 from segway_mj.rerun_log import RerunSink
 from segway_mj.sim import simulate
+
+PD = textwrap.dedent("""
+    class PD:
+        def reset(self, *, control_period):
+            pass
+
+        def __call__(self, t, theta, theta_dot, wheel_angle, wheel_rate):
+            return 1500.0 * theta + 400.0 * theta_dot + 30.0 * wheel_rate
+""")
 
 
 def _best(fn, repeat: int) -> float:
@@ -40,111 +57,224 @@ def _best(fn, repeat: int) -> float:
     return best
 
 
-def sweep_bench(runs: int, repeat: int) -> int:
-    import os
+def single_bench(name: str, repeat: int) -> int:
+    sc = scenario_mod.load(name)
+    n = sc.steps
+    plant = Plant(sc.plant, timestep=sc.timestep)
+    m, d = plant.model, plant.data
 
-    import numpy as np
+    def bare_c() -> None:
+        plant.reset(theta=sc.initial.theta)
+        mujoco.mj_step(m, d, nstep=n)
+
+    def bare_python() -> None:
+        plant.reset(theta=sc.initial.theta)
+        step = mujoco.mj_step
+        for _ in range(n):
+            step(m, d)
+
+    sys.path.insert(0, tempfile.mkdtemp())
+    Path(sys.path[0], "bench_pd.py").write_text(PD, encoding="utf-8")
+    import bench_pd  # type: ignore[import-not-found]
+
+    simulate(sc, hook="callback")  # compiled code loaded before timing
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.mcap"
+        cases = {
+            "bare mj_step, MuJoCo's C loop": bare_c,
+            "bare mj_step, Python loop": bare_python,
+            "PPC, check path (hook=loop)": lambda: simulate(
+                sc, plant=plant, internals=False, keep_log=False
+            ),
+            "PPC, hook=callback (cfunc in mj_step)": lambda: simulate(
+                sc, plant=plant, hook="callback", internals=False, keep_log=False
+            ),
+            "PPC, internals kept in memory": lambda: simulate(sc, plant=plant),
+            "PPC + MCAP log": lambda: simulate(
+                sc, plant=plant, sinks=[McapSink(path)], keep_log=False
+            ),
+            "PPC, hook=callback + MCAP log": lambda: simulate(
+                sc, plant=plant, hook="callback", sinks=[McapSink(path)], keep_log=False
+            ),
+            "PPC + MCAP log + Rerun .rrd": lambda: simulate(
+                sc,
+                plant=plant,
+                sinks=[McapSink(path), RerunSink(rrd=Path(tmp) / "bench.rrd")],
+                keep_log=False,
+            ),
+            "Python PD controller (module:Class)": lambda: simulate(
+                sc, plant=plant, controller=bench_pd.PD(), internals=False, keep_log=False
+            ),
+        }
+        times = {case: _best(fn, repeat) for case, fn in cases.items()}
+        with contextlib.redirect_stdout(io.StringIO()):
+            replay = _best(
+                lambda: cli_main(["replay", str(path), "--rrd", str(Path(tmp) / "replay.rrd")]),
+                repeat,
+            )
+    base = times["bare mj_step, MuJoCo's C loop"]
+    print(f"scenario {sc.name}: {n} physics steps, best of {repeat}")
+    print(f"{'case':40s} {'time':>9s} {'µs/step':>8s} {'ratio':>6s}")
+    for case, t in times.items():
+        print(f"{case:40s} {t * 1e3:7.1f}ms {t / n * 1e6:8.2f} {t / base:6.2f}")
+    print("(ratio: against bare mj_step in MuJoCo's C loop; targets: check path <= 1.15,")
+    print(" with the MCAP log <= 1.5)")
+    print(f"replay of the logged run into an .rrd: {replay * 1e3:.0f} ms")
+    return 0
+
+
+def _sweep_file(folder: Path, runs: int, duration: float) -> Path:
+    side = max(1, round(runs**0.5))
+    ms = np.linspace(50.0, 110.0, side).round(6).tolist()
+    ls = np.linspace(0.7, 1.0, max(1, runs // side)).round(6).tolist()
+    path = folder / f"bench-{runs}.toml"
+    path.write_text(
+        f'name = "bench-{runs}"\nbase = "paper-fig2"\nset = ["duration_s={duration}"]\n'
+        f'[grid]\n"plant.m" = {ms}\n"plant.l" = {ls}\n',
+        encoding="utf-8",
+    )
+    return path
+
+
+def sweep_bench(sizes: list[int], duration: float, repeat: int) -> int:
     from mujoco import rollout
 
+    from segway_mj import sweep as sweep_mod
     from segway_mj.batch import simulate_batch
 
-    side = round(runs**0.5)
-    ms = np.linspace(50.0, 110.0, side)
-    ls = np.linspace(0.7, 1.0, runs // side)
-    scs = [
-        scenario_mod.load("paper-fig2", ["duration_s=5", f"plant.m={m}", f"plant.l={l}"])
-        for m in ms
-        for l in ls
-    ]
-    steps = sum(sc.steps for sc in scs)
     cores = os.cpu_count() or 1
+    print(f"sweeps of paper-fig2 over plant.m x plant.l ({duration:g} s at 1 kHz), {cores} cores")
+    print(f"{'runs':>6s} {'case':44s} {'steps/s':>10s} {'/ceiling':>9s} {'/sequential':>12s}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for runs in sizes:
+            spec = sweep_mod.load(_sweep_file(Path(tmp), runs, duration))
+            scs = sweep_mod.scenarios(spec)
+            steps = sum(sc.steps for sc in scs)
+            plants = [Plant(sc.plant, timestep=sc.timestep) for sc in scs]
+            models = [p.model for p in plants]
+            spec_full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+            state = np.zeros((len(scs), mujoco.mj_stateSize(models[0], spec_full)))
+            for i, (p, sc) in enumerate(zip(plants, scs, strict=True)):
+                p.reset(theta=sc.initial.theta)
+                mujoco.mj_getState(p.model, p.data, state[i], spec_full)
+            control = np.zeros((len(scs), scs[0].steps, 1))
+            datas = [mujoco.MjData(models[0]) for _ in range(cores)]
+            out = Path(tmp) / f"bench-{runs}.parquet"
 
-    from segway_mj.sweep import local_runner
+            def cli_sweep(out: Path = out, spec: object = spec) -> None:
+                out.unlink(missing_ok=True)
+                sweep_mod.run_sweep(
+                    spec,  # type: ignore[arg-type]
+                    out,
+                    sweep_mod.local_runner(0),
+                    progress=False,
+                    workers=cores,
+                )
 
-    def pool() -> None:  # what `segway-mj sweep` runs: a process per core, a chunk each
-        half = -(-len(scs) // cores)
-        list(local_runner(0)([scs[i : i + half] for i in range(0, len(scs), half)], lambda f: None))
+            simulate_batch(scs[:2], nthread=1)  # compiled code loaded before timing
+            reps = repeat if runs <= 512 else 1
+            cases = {
+                "batch engine, sequential (1 thread)": lambda: simulate_batch(scs, nthread=1),
+                f"batch engine, every core ({cores} threads)": lambda: simulate_batch(
+                    scs, nthread=0
+                ),
+                "segway-mj sweep (results written)": cli_sweep,
+                f"mujoco.rollout open loop ({cores} threads): ceiling": lambda: rollout.rollout(
+                    models, datas, state, control
+                ),
+            }
+            rates = {case: steps / _best(fn, reps) for case, fn in cases.items()}
+            ceiling = rates[list(cases)[-1]]
+            seq = rates[next(iter(cases))]
+            for case, r in rates.items():
+                print(f"{runs:6d} {case:44s} {r:10.0f} {r / ceiling:9.2f} {r / seq:12.2f}")
+    print("(targets: segway-mj sweep >= 0.9 of the ceiling, >= 1.9x sequential on 2 cores)")
+    return 0
 
-    plants = [Plant(sc.plant, timestep=sc.timestep) for sc in scs]
-    models = [p.model for p in plants]
-    state = np.zeros(
-        (len(scs), mujoco.mj_stateSize(models[0], mujoco.mjtState.mjSTATE_FULLPHYSICS))
-    )
-    for i, (p, sc) in enumerate(zip(plants, scs, strict=True)):
-        p.reset(theta=sc.initial.theta)
-        mujoco.mj_getState(p.model, p.data, state[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
-    control = np.zeros((len(scs), scs[0].steps, 1))
-    datas = [mujoco.MjData(models[0]) for _ in range(cores)]
 
-    cases = {
-        "batch, sequential (1 thread)": lambda: simulate_batch(scs, nthread=1),
-        f"batch, every core ({cores} threads)": lambda: simulate_batch(scs, nthread=0),
-        f"segway-mj sweep: {cores} processes, a batch each": pool,
-        f"mujoco.rollout open loop ({cores} threads): ceiling": lambda: rollout.rollout(
-            models, datas, state, control
-        ),
-    }
-    rates = {name: steps / _best(fn, repeat) for name, fn in cases.items()}
-    ceiling = rates[list(cases)[-1]]
-    seq = rates[next(iter(cases))]
-    print(f"sweep of {len(scs)} runs of paper-fig2 (5 s at 1 kHz): {steps} steps, best of {repeat}")
-    print(f"{'case':52s} {'steps/s':>10s} {'/ceiling':>9s} {'/sequential':>12s}")
-    for name, r in rates.items():
-        print(f"{name:52s} {r:10.0f} {r / ceiling:9.2f} {r / seq:12.2f}")
+def startup_bench() -> int:
+    """Wall time of `segway-mj run paper-fig2 --no-log` in a fresh process: cold (numba's
+    cache empty: every law and kernel compiled) and warm (loaded from the cache)."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cmd = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--no-log"]
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, env=env, check=False, capture_output=True)
+            times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "segway_mj.cli", "list"], env=env, check=True,
+                       capture_output=True)  # fmt: skip
+        listing = time.perf_counter() - t0
+    print("segway-mj run paper-fig2 --no-log (20 s simulated), wall time of the process:")
+    print(f"  cold (numba cache empty, compiles)  {times[0]:6.2f} s")
+    print(f"  warm (compiled code from the cache) {min(times[1:]):6.2f} s")
+    print(f"segway-mj list (no simulation)        {listing:6.2f} s")
+    return 0
+
+
+def memory_bench(runs: int) -> int:
+    """Peak RSS of a sweep process against the number of runs (very short runs)."""
+    print(f"peak RSS of `segway-mj sweep` (runs of 0.05 s), {os.cpu_count()} workers")
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in (1000, runs):
+            spec = _sweep_file(Path(tmp), n, 0.05)
+            code = (
+                "import resource, sys\n"
+                "from segway_mj.cli import main\n"
+                f"main(['sweep', {str(spec)!r}, '-o', {str(Path(tmp) / 'm.parquet')!r}])\n"
+                "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+            )
+            (Path(tmp) / "m.parquet").unlink(missing_ok=True)
+            t0 = time.perf_counter()
+            proc = subprocess.run(
+                [sys.executable, "-c", code], capture_output=True, text=True, check=True
+            )
+            wall = time.perf_counter() - t0
+            rss_mb = int(proc.stderr.strip().splitlines()[-1]) / 1024
+            print(f"  {n:7d} runs: peak RSS {rss_mb:7.1f} MB, {wall:6.1f} s")
+    del resource
+    return 0
+
+
+def map_bench(side: int) -> int:
+    """One side x side map of 20-s runs at 1 kHz, as `segway-mj sweep` runs it, timed once."""
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = _sweep_file(Path(tmp), side * side, 20.0)
+        out = Path(tmp) / "map.parquet"
+        t0 = time.perf_counter()
+        with contextlib.redirect_stdout(io.StringIO()):
+            code = cli_main(["sweep", str(spec), "-o", str(out), "--plot", str(Path(tmp) / "m.png")])
+        wall = time.perf_counter() - t0
+    runs = side * side
+    print(f"{runs} runs of paper-fig2 (20 s at 1 kHz, plant.m x plant.l): {wall:.0f} s wall")
+    print(f"  {runs * 20000 / wall:.0f} simulated steps/s, {wall / runs * 1e3:.1f} ms per run, exit {code}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["sweep"]:
-        sp = argparse.ArgumentParser(description="sweep throughput")
-        sp.add_argument("--runs", type=int, default=64)
-        sp.add_argument("--repeat", type=int, default=3)
-        a = sp.parse_args(argv[1:])
-        return sweep_bench(a.runs, a.repeat)
+    mode = argv[0] if argv and argv[0] in ("sweep", "startup", "memory", "map") else ""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    if mode == "sweep":
+        ap.add_argument("--runs", type=int, nargs="+", default=[64, 512, 4096])
+        ap.add_argument("--duration", type=float, default=2.0)
+        ap.add_argument("--repeat", type=int, default=3)
+        a = ap.parse_args(argv[1:])
+        return sweep_bench(a.runs, a.duration, a.repeat)
+    if mode == "startup":
+        return startup_bench()
+    if mode == "memory":
+        ap.add_argument("--runs", type=int, default=100_000)
+        return memory_bench(ap.parse_args(argv[1:]).runs)
+    if mode == "map":
+        ap.add_argument("--side", type=int, default=100)
+        return map_bench(ap.parse_args(argv[1:]).side)
     ap.add_argument("scenario", nargs="?", default="paper-fig2")
     ap.add_argument("--repeat", type=int, default=5)
-    args = ap.parse_args(argv)
-    sc = scenario_mod.load(args.scenario)
-    n = sc.steps
-
-    def bare() -> None:
-        plant = Plant(sc.plant, timestep=sc.timestep)
-        plant.reset(theta=sc.initial.theta)
-        m, d = plant.model, plant.data
-        step = mujoco.mj_step
-        for _ in range(n):
-            step(m, d)
-
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "bench.mcap"
-        cases = {
-            "bare mj_step loop": bare,
-            "PPC, hook=loop (as in check)": lambda: simulate(sc, hook="loop", internals=False),
-            "PPC, hook=loop, internals kept": lambda: simulate(sc, hook="loop"),
-            "PPC, hook=callback (mjcb_control)": lambda: simulate(sc, hook="callback"),
-            "PPC, hook=loop + MCAP log": lambda: simulate(sc, hook="loop", sinks=[McapSink(path)]),
-            "PPC, hook=callback + MCAP log": lambda: simulate(
-                sc, hook="callback", sinks=[McapSink(path)]
-            ),
-            "PPC + MCAP log + Rerun .rrd": lambda: simulate(
-                sc, sinks=[McapSink(path), RerunSink(rrd=Path(tmp) / "bench.rrd")]
-            ),
-        }
-        times = {name: _best(fn, args.repeat) for name, fn in cases.items()}
-        with contextlib.redirect_stdout(io.StringIO()):
-            replay = _best(
-                lambda: cli_main(["replay", str(path), "--rrd", str(Path(tmp) / "replay.rrd")]),
-                args.repeat,
-            )
-    base = times["bare mj_step loop"]
-    print(f"scenario {sc.name}: {n} physics steps, best of {args.repeat}")
-    print(f"{'case':38s} {'time':>9s} {'µs/step':>8s} {'ratio':>6s}")
-    for name, t in times.items():
-        print(f"{name:38s} {t * 1e3:7.1f}ms {t / n * 1e6:8.2f} {t / base:6.2f}")
-    print(f"replay of the logged run into an .rrd: {replay * 1e3:.0f} ms")
-    return 0
+    a = ap.parse_args(argv)
+    return single_bench(a.scenario, a.repeat)
 
 
 if __name__ == "__main__":

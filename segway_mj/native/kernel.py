@@ -76,7 +76,8 @@ MEM, N_MEM = 31, 32
 PAR, N_PAR = 33, 34
 OUT, N_OUT = 35, 36
 FLIP_INDEX = 37  # index into OUT whose sign changes are counted, -1: none
-ROWS, ROW_CAP, N_ROWS = 38, 39, 40  # logged rows: offset, capacity (0: log none), count
+# Logged rows: offset, capacity (0: log none; when full, the last slot takes the latest), count
+ROWS, ROW_CAP, N_ROWS = 38, 39, 40
 U = 41  # the commanded torque of the last control step
 EXTERNAL_U = 42  # the torque a Python controller computed for this control step
 HEADER = 43
@@ -145,9 +146,9 @@ def _count_sign(ws: Any, value: float) -> None:
 @njit(cache=True, nogil=True)
 def _record(ws: Any, k: int, st: Any, u: float) -> None:
     cap = int(ws[ROW_CAP])
-    n = int(ws[N_ROWS])
-    if n >= cap:
+    if cap == 0:
         return
+    n = min(int(ws[N_ROWS]), cap - 1)  # a full buffer keeps the latest row in its last slot
     n_out = int(ws[N_OUT])
     width = ROW_FIXED + n_out
     r = int(ws[ROWS]) + n * width
