@@ -87,8 +87,23 @@ def error_summary(reason: str) -> RunSummary:
 
 
 def is_compiled(sc: Scenario) -> bool:
-    """Whether the scenario's controller runs natively in a sweep (ppc and lqr do)."""
-    return sc.controller.type in ("ppc", "lqr")
+    """Whether the scenario's controller runs natively in a sweep: ppc, lqr, and a
+    ``module:Class`` whose class offers ``compiled()`` (and does not override it away)."""
+    if sc.controller.type in ("ppc", "lqr"):
+        return True
+    return _class_is_compiled(sc.controller.type)
+
+
+@lru_cache(maxsize=64)
+def _class_is_compiled(ref: str) -> bool:
+    from segway_mj.controllers import load_controller_class
+    from segway_mj.sim import runs_compiled
+
+    try:
+        cls = load_controller_class(ref)
+    except ValueError:
+        return False  # run_python makes this run's error row
+    return runs_compiled(cls)
 
 
 @lru_cache(maxsize=1024)
@@ -99,11 +114,18 @@ def _lqr_law(params: PlantParams, timestep: float, control_period: float, w: LQR
 
 
 def compiled_law(sc: Scenario) -> CompiledLaw:
-    """The scenario's built-in law; an LQR design is shared by runs that would repeat it."""
+    """The scenario's compiled law; an LQR design is shared by runs that would repeat it."""
     if sc.controller.type == "ppc":
         c = PPC(sc.controller.ppc)
         c.reset(control_period=sc.control_period)
         return c.compiled()
+    if sc.controller.type != "lqr":
+        controller, _ = make_controller(sc, Plant(sc.plant, timestep=sc.timestep))
+        controller.reset(control_period=sc.control_period)
+        own = controller.compiled()  # type: ignore[attr-defined]
+        if not isinstance(own, CompiledLaw):
+            raise ValueError(f"compiled() returned {own!r}, not a CompiledLaw")
+        return own
     law: CompiledLaw = _lqr_law(sc.plant, sc.timestep, sc.control_period, sc.controller.lqr)
     return law
 
@@ -171,6 +193,8 @@ def run_one(sc: Scenario, cancel: threading.Event | None = None) -> RunSummary:
         law = compiled_law(sc)
     except (ValueError, np.linalg.LinAlgError) as exc:  # e.g. a Riccati equation with no solution
         return error_summary(f"{type(exc).__name__}: {exc}")
+    except Exception as exc:  # a user's controller that fails to build: its row says how
+        return error_summary(f"controller: {type(exc).__name__}: {exc}")
     return run_compiled(sc, law, cancel)
 
 

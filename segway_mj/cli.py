@@ -364,6 +364,7 @@ def _run(args: argparse.Namespace) -> int:
             hook=args.hook,
             metadata={"controller": cname, "hook": args.hook},
             block=0.05 if args.realtime else 1.0,
+            keep_log=False,  # the sinks have every row: memory stays bounded however long
         )
     except ControllerError as exc:
         exc.log = path
@@ -407,7 +408,7 @@ def _run(args: argparse.Namespace) -> int:
     for f in v.failures:
         print(f"    - {f}")
     if path is not None:
-        print(f"  log               {path} ({len(run.log['t'])} messages on /segway/state)")
+        print(f"  log               {path} ({run.rows} messages on /segway/state)")
     if viewer is not None and viewer.rrd is not None:
         print(f"  rerun recording   {viewer.rrd}")
     return EXIT_OK if v.passed else EXIT_FAILED
@@ -585,9 +586,17 @@ def _check(args: argparse.Namespace) -> int:
         f"{'scenario':{width}s}  {'ctrl':{cw}s}  {'verdict':7s}  {'max|th|/rho1':>12s}  "
         f"{'settle s':>8s}  {'peak|tau|':>9s}  reason"
     )
-    failed = 0
+    failed = errors = 0
     for sc, plant, (controller, cname) in zip(scenarios, plants, controllers, strict=True):
-        run = simulate(sc, plant=plant, controller=controller, hook=args.hook, internals=False)
+        try:
+            run = simulate(
+                sc, plant=plant, controller=controller, hook=args.hook, internals=False,
+                keep_log=False,
+            )  # fmt: skip
+        except ControllerError as exc:  # this row is the controller's error; the rest run
+            errors += 1
+            print(f"{sc.name:{width}s}  {cname:{cw}s}  {'ERROR':7s}  controller: {exc}")
+            continue
         s = summarize(run)
         v = judge(run, s)
         failed += not v.passed
@@ -597,7 +606,10 @@ def _check(args: argparse.Namespace) -> int:
             f"{'pass' if v.passed else 'FAIL':7s}  {s.max_theta_over_rho1:12.4f}  "
             f"{settle:>8s}  {s.peak_abs_tau:9.1f}  {'; '.join(v.failures)}"
         )
-    print(f"{len(scenarios) - failed} passed, {failed} failed")
+    passed = len(scenarios) - failed - errors
+    print(f"{passed} passed, {failed} failed" + (f", {errors} controller errors" if errors else ""))
+    if errors:
+        return EXIT_BAD_INPUT
     return EXIT_FAILED if failed else EXIT_OK
 
 

@@ -65,6 +65,8 @@ class RunResult:
     events: list[Event] = field(default_factory=list)
     last_row: dict[str, float] = field(default_factory=dict)
     """The fields of the last logged control step (kept even when the log is not)."""
+    rows: int = 0
+    """Control steps logged (handed to the sinks), kept or not in ``log``."""
 
     @property
     def diverged(self) -> bool:

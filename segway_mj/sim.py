@@ -159,7 +159,11 @@ def simulate(
         name = type(controller).__name__
     try:
         controller.reset(control_period=scenario.control_period)
-        compiled = controller.compiled() if _runs_compiled(controller) else None  # type: ignore[attr-defined]
+        compiled = (
+            controller.compiled()  # type: ignore[attr-defined]
+            if runs_compiled(type(controller))
+            else None
+        )
     except Exception as exc:
         raise ControllerError(f"reset() raised {type(exc).__name__}: {exc}") from exc
     if compiled is not None and not isinstance(compiled, CompiledLaw):
@@ -256,6 +260,7 @@ class _Run:
         self.controller_failure: str | None = None
         self.last_row: dict[str, float] = {}
         self.quiet = quiet  # nobody reads the rows but the last
+        self.rows = 0
         self._error: BaseException | None = None
 
     # ------------------------------------------------------------ drivers
@@ -395,6 +400,8 @@ class _Run:
             return
         block = _columns(self.scenario, self.plant, rows, self.names if self.internals else ())
         self.last_row = {k: float(v[-1]) for k, v in block.items()}
+        if not self.quiet:
+            self.rows += len(rows)
         deliver(block)
 
     def event_now(self, kind: str, detail: str) -> Event:
@@ -456,6 +463,7 @@ class _Run:
             status=status,
             events=reported,
             last_row=self.last_row,
+            rows=self.rows,
         )
 
     def _law_events(self) -> list[Event]:
@@ -468,11 +476,11 @@ class _Run:
         return _controller_events(self.controller)
 
 
-def _runs_compiled(controller: Any) -> bool:
-    """Whether ``compiled()`` stands for this controller: a class that overrides
+def runs_compiled(cls: type) -> bool:
+    """Whether ``compiled()`` stands for this controller class: one that overrides
     ``__call__`` below the class that defined ``compiled`` (a subclass of PPC that
     changes the law) runs its own ``__call__`` from Python."""
-    mro = type(controller).__mro__
+    mro = cls.__mro__
     law = next((c for c in mro if "compiled" in vars(c)), None)
     call = next((c for c in mro if "__call__" in vars(c)), None)
     return law is not None and call in law.__mro__

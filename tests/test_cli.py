@@ -460,3 +460,44 @@ def test_check_without_names_skips_a_broken_file(
     assert "pass" in row(captured.out, "quick").split()
     (warning,) = captured.err.splitlines()
     assert "broken.toml" in warning
+
+
+def test_check_reports_a_controller_error_as_a_row_and_runs_the_rest(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "nan_law.py").write_text(
+        "import math\n"
+        "class NaN:\n"
+        "    def reset(self, *, control_period):\n"
+        "        pass\n"
+        "    def __call__(self, t, theta, theta_dot, wheel_angle, wheel_rate):\n"
+        "        return math.nan if theta < 0 else 1500 * theta + 400 * theta_dot\n",
+        encoding="utf-8",
+    )
+    monkeypatch.chdir(tmp_path)
+    argv = ["check", "paper-fig3", "paper-fig2", "--controller", "nan_law:NaN"]
+    assert main([*argv, "--set", "duration_s=2"]) == 2
+    out, err = capsys.readouterr()
+    rows = {line.split()[0]: line for line in out.splitlines()[1:-1]}
+    assert "ERROR" in rows["paper-fig3"] and "not a finite torque" in rows["paper-fig3"]
+    assert rows["paper-fig2"].split()[2] in ("pass", "FAIL")  # it ran all the same
+    assert out.splitlines()[-1] == "0 passed, 1 failed, 1 controller errors"
+    assert "Traceback" not in err
+
+
+def test_the_log_records_every_verdict_and_the_event_behind_it(tmp_path: Path) -> None:
+    """LQR leaves the tight envelope: the MCAP's run record has that event and the verdict."""
+    import json
+
+    from segway_mj.mcap_log import read_log
+
+    log = tmp_path / "lqr.mcap"
+    assert cli("run", "tight-envelope-lqr", "--mcap", log) == 1
+    _, meta = read_log(log)
+    events = json.loads(meta["run"]["events"])
+    kinds = [e["kind"] for e in events]
+    assert "rho1_envelope_left" in kinds
+    verdict = [e for e in events if e["kind"] == "verdict"]
+    assert len(verdict) == 1 and verdict[0]["detail"].startswith("FAIL: left the rho1 envelope")
+    left = next(e for e in events if e["kind"] == "rho1_envelope_left")
+    assert left["t"] == pytest.approx(0.531, abs=0.002)

@@ -26,7 +26,7 @@ def test_first_screen_has_install_run_and_test_commands():
 
 
 def test_the_pd_example_runs_through_a_scenario(tmp_path, monkeypatch, capsys):
-    (source,) = [b for b in code_blocks("python") if "class PD" in b]
+    source = next(b for b in code_blocks("python") if "class PD" in b)
     (tmp_path / "my_pd.py").write_text(source, encoding="utf-8")
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -66,3 +66,46 @@ def test_the_scenario_table_is_current():
     from segway_mj.report import scenario_table
 
     assert scenario_table() in README, "run: python tools/scenario_table.py, paste into README.md"
+
+
+def test_the_compiled_pd_example_runs_natively_like_its_python_twin(tmp_path, monkeypatch):
+    """The README's compiled PD: the same run as the Python PD, bit for bit, on every hook;
+    in a sweep it runs on threads (no process pool) and gives the single runs' rows."""
+    import numpy as np
+
+    from segway_mj import scenario
+    from segway_mj import sweep as sweep_mod
+    from segway_mj.batch import is_compiled
+    from segway_mj.sim import STATE_FIELDS, simulate
+
+    python_pd, fast_pd = (b for b in code_blocks("python") if "class PD" in b)
+    (tmp_path / "my_pd.py").write_text(python_pd, encoding="utf-8")
+    (tmp_path / "my_fast_pd.py").write_text(fast_pd, encoding="utf-8")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import my_fast_pd
+    import my_pd
+
+    sc = scenario.load("paper-fig6a", ["duration_s=4"])
+    ref = simulate(sc, controller=my_pd.PD())
+    for hook in ("loop", "callback"):
+        run = simulate(sc, controller=my_fast_pd.PD(), hook=hook)
+        assert run.stats == ref.stats
+        for name in STATE_FIELDS:
+            np.testing.assert_array_equal(run.log[name], ref.log[name], err_msg=name)
+    fast = scenario.load("paper-fig6a", ["duration_s=4"], controller="my_fast_pd:PD")
+    assert is_compiled(fast) and not is_compiled(
+        scenario.load("paper-fig6a", controller="my_pd:PD")
+    )
+    (tmp_path / "s.toml").write_text(
+        'name = "s"\nbase = "paper-fig6a"\ncontroller = "my_fast_pd:PD"\nset = ["duration_s=4"]\n'
+        '[grid]\n"controller.custom.kv" = [10.0, 30.0]\n',
+        encoding="utf-8",
+    )
+    spec = sweep_mod.load(tmp_path / "s.toml")
+    rows = sweep_mod.run_sweep(
+        spec, tmp_path / "s.parquet", sweep_mod.local_runner(0), progress=False
+    )
+    for r, sc in zip(rows["rows"], sweep_mod.scenarios(spec), strict=True):
+        st = simulate(sc, controller=my_pd.PD(**dict(sc.controller.custom))).stats
+        assert (r["settle_time"], r["peak_abs_tau"]) == (st.settle_time, st.peak_abs_tau)

@@ -231,3 +231,46 @@ def test_a_controller_exception_closes_sinks_with_status_error():
             short("paper-fig6a", 3.0, "initial.theta_deg=0"), controller=Boom(), sinks=[Sink()]
         )
     assert closed == {"rows": 1500, "status": "error"}
+
+
+def test_a_state_that_blows_up_ends_the_run_at_that_step_and_nothing_after_is_logged():
+    """A 1e300 N·m pitch pulse from t = 1 s: MuJoCo finds the acceleration non-finite and
+    resets its data; the run stops at that step, named, and no reset state is logged."""
+    sc = scenario.load(
+        "paper-fig2",
+        ["duration_s=3"],
+    )
+    text = sc.text + (
+        '\n[[disturbance]]\nkind = "pitch_torque"\nstart_s = 1.0\nend_s = 1.1\ntorque_nm = 1e300\n'
+    )
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "paper-fig2.toml"
+        path.write_text(text, encoding="utf-8")
+        for hook in ("loop", "callback"):
+            run = simulate(scenario.load(path, ["duration_s=3"]), hook=hook)
+            assert run.status == "diverged"
+            stop = run.stop_event
+            assert stop is not None and stop.kind == "simulation_unstable", run.events
+            assert 1.0 < stop.t <= 1.002, stop  # the step after the pulse began, not a second later
+            assert run.log["t"][-1] < stop.t  # no row at or after the blow-up
+            for name in STATE_FIELDS:
+                assert np.all(np.isfinite(run.log[name])), name
+            assert not judge(run).passed
+
+
+def test_a_non_finite_torque_is_a_controller_error_with_the_log_finished(tmp_path):
+    from segway_mj.controllers import PPC
+    from segway_mj.mcap_log import McapSink, read_log
+
+    class NaNAt2(PPC):
+        def __call__(self, t, *state):
+            return math.nan if t >= 2.0 else super().__call__(t, *state)
+
+    path = tmp_path / "nan.mcap"
+    with pytest.raises(ControllerError, match=r"at t = 2\.000 s the controller returned nan"):
+        simulate(short("paper-fig2", 4.0), controller=NaNAt2(), sinks=[McapSink(path)])
+    cols, meta = read_log(path)
+    assert meta["run"]["status"] == "error" and cols["t"][-1] < 2.0
