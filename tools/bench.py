@@ -20,13 +20,13 @@ import argparse
 import contextlib
 import io
 import os
-import resource
 import subprocess
 import sys
 import tempfile
 import textwrap
 import time
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -136,9 +136,38 @@ def _sweep_file(folder: Path, runs: int, duration: float) -> Path:
     return path
 
 
-def sweep_bench(sizes: list[int], duration: float, repeat: int) -> int:
+def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> dict[str, Any]:
+    """The sweep engine's ways to run ``scs``, and the open-loop rollout ceiling."""
     from mujoco import rollout
 
+    from segway_mj import sweep as sweep_mod
+    from segway_mj.batch import simulate_batch
+
+    plants = [Plant(sc.plant, timestep=sc.timestep) for sc in scs]
+    models = [p.model for p in plants]
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros((len(scs), mujoco.mj_stateSize(models[0], full)))
+    for i, (p, sc) in enumerate(zip(plants, scs, strict=True)):
+        p.reset(theta=sc.initial.theta)
+        mujoco.mj_getState(p.model, p.data, state[i], full)
+    control = np.zeros((len(scs), scs[0].steps, 1))
+    datas = [mujoco.MjData(models[0]) for _ in range(cores)]
+
+    def cli_sweep() -> None:
+        out.unlink(missing_ok=True)
+        sweep_mod.run_sweep(spec, out, sweep_mod.local_runner(0), progress=False, workers=cores)
+
+    return {
+        "batch engine, sequential (1 thread)": lambda: simulate_batch(scs, nthread=1),
+        f"batch engine, every core ({cores} threads)": lambda: simulate_batch(scs, nthread=0),
+        "segway-mj sweep (results written)": cli_sweep,
+        f"mujoco.rollout open loop ({cores} threads): ceiling": lambda: rollout.rollout(
+            models, datas, state, control
+        ),
+    }
+
+
+def sweep_bench(sizes: list[int], duration: float, repeat: int) -> int:
     from segway_mj import sweep as sweep_mod
     from segway_mj.batch import simulate_batch
 
@@ -150,39 +179,10 @@ def sweep_bench(sizes: list[int], duration: float, repeat: int) -> int:
             spec = sweep_mod.load(_sweep_file(Path(tmp), runs, duration))
             scs = sweep_mod.scenarios(spec)
             steps = sum(sc.steps for sc in scs)
-            plants = [Plant(sc.plant, timestep=sc.timestep) for sc in scs]
-            models = [p.model for p in plants]
-            spec_full = mujoco.mjtState.mjSTATE_FULLPHYSICS
-            state = np.zeros((len(scs), mujoco.mj_stateSize(models[0], spec_full)))
-            for i, (p, sc) in enumerate(zip(plants, scs, strict=True)):
-                p.reset(theta=sc.initial.theta)
-                mujoco.mj_getState(p.model, p.data, state[i], spec_full)
-            control = np.zeros((len(scs), scs[0].steps, 1))
-            datas = [mujoco.MjData(models[0]) for _ in range(cores)]
             out = Path(tmp) / f"bench-{runs}.parquet"
-
-            def cli_sweep(out: Path = out, spec: object = spec) -> None:
-                out.unlink(missing_ok=True)
-                sweep_mod.run_sweep(
-                    spec,  # type: ignore[arg-type]
-                    out,
-                    sweep_mod.local_runner(0),
-                    progress=False,
-                    workers=cores,
-                )
-
             simulate_batch(scs[:2], nthread=1)  # compiled code loaded before timing
             reps = repeat if runs <= 512 else 1
-            cases = {
-                "batch engine, sequential (1 thread)": lambda: simulate_batch(scs, nthread=1),
-                f"batch engine, every core ({cores} threads)": lambda: simulate_batch(
-                    scs, nthread=0
-                ),
-                "segway-mj sweep (results written)": cli_sweep,
-                f"mujoco.rollout open loop ({cores} threads): ceiling": lambda: rollout.rollout(
-                    models, datas, state, control
-                ),
-            }
+            cases = _sweep_cases(spec, scs, out, cores)
             rates = {case: steps / _best(fn, reps) for case, fn in cases.items()}
             ceiling = rates[list(cases)[-1]]
             seq = rates[next(iter(cases))]
@@ -234,7 +234,6 @@ def memory_bench(runs: int) -> int:
             wall = time.perf_counter() - t0
             rss_mb = int(proc.stderr.strip().splitlines()[-1]) / 1024
             print(f"  {n:7d} runs: peak RSS {rss_mb:7.1f} MB, {wall:6.1f} s")
-    del resource
     return 0
 
 
@@ -245,11 +244,16 @@ def map_bench(side: int) -> int:
         out = Path(tmp) / "map.parquet"
         t0 = time.perf_counter()
         with contextlib.redirect_stdout(io.StringIO()):
-            code = cli_main(["sweep", str(spec), "-o", str(out), "--plot", str(Path(tmp) / "m.png")])
+            code = cli_main(
+                ["sweep", str(spec), "-o", str(out), "--plot", str(Path(tmp) / "m.png")]
+            )
         wall = time.perf_counter() - t0
     runs = side * side
     print(f"{runs} runs of paper-fig2 (20 s at 1 kHz, plant.m x plant.l): {wall:.0f} s wall")
-    print(f"  {runs * 20000 / wall:.0f} simulated steps/s, {wall / runs * 1e3:.1f} ms per run, exit {code}")
+    print(
+        f"  {runs * 20000 / wall:.0f} simulated steps/s, {wall / runs * 1e3:.1f} ms per run, "
+        f"exit {code}"
+    )
     return 0
 
 
