@@ -116,11 +116,23 @@ class Scenario:
 
     def resolved(self) -> dict[str, Any]:
         """Every parameter after defaults and overrides, as plain data (SI units, rad)."""
-        d = dataclasses.asdict(self)
+        d = _plain(self)
         d.pop("text")
         d["controller"]["custom"] = dict(self.controller.custom)
         d["plant"]["tau_max"] = None if math.isinf(self.plant.tau_max) else self.plant.tau_max
         return d
+
+
+def _plain(value: Any) -> Any:
+    """``dataclasses.asdict`` for these frozen records (same result, without deep copies:
+    a sweep hashes every run's parameters)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, (list, tuple)):
+        return type(value)(_plain(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
 
 
 # ---------------------------------------------------------------- schema (TOML edge, with units)

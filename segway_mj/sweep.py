@@ -495,8 +495,12 @@ def read_results(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
     return table.to_pylist(), meta
 
 
-def row(sweep: Sweep, point: Sequence[Any], sc: Scenario, s: RunSummary) -> dict[str, Any]:
-    out: dict[str, Any] = {"run_id": run_id(sc)}
+def row(
+    sweep: Sweep, point: Sequence[Any], sc: Scenario, s: RunSummary, rid: str | None = None
+) -> dict[str, Any]:
+    """A results row: the run's id (``rid`` if known), its swept values, its summary and its
+    ``[expect]`` verdict."""
+    out: dict[str, Any] = {"run_id": rid or run_id(sc)}
     out.update({k: v for k, v in zip(sweep.axes, point, strict=True)})
     out.update(asdict(s))
     out.update(expect_columns(out, sc.expect))
@@ -684,7 +688,7 @@ def run_sweep(
         for ci, summaries in runner(chunks(), progressed):
             idx, scs = in_flight.pop(ci)
             rows = [
-                row(sweep, sweep.points[i], sc, s)
+                row(sweep, sweep.points[i], sc, s, ids[i])
                 for i, sc, s in zip(idx, scs, summaries, strict=True)
             ]
             _write_part(output, rows)
