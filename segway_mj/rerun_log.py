@@ -290,9 +290,7 @@ class RerunSink:
         self.parts: list[Part] = []
         self.r = 0.0
         self._streams: list[_Stream] = []
-        self._t: list[np.ndarray] = []
-        self._x: list[np.ndarray] = []
-        self._theta: list[np.ndarray] = []
+        self._trace = _Trace()
         self._t0 = 0.0
 
     # -- Sink protocol
@@ -332,15 +330,13 @@ class RerunSink:
             ahead = t0 - (time.monotonic() - self._t0)  # wait for the block's first sample
             if ahead > 0:
                 time.sleep(ahead)
-        self._t.append(block["t"])
-        self._x.append(block["x"])
-        self._theta.append(block["theta"])
+        self._trace.add(block["t"], block["x"], block["theta"])
         for stream in list(self._streams):
             # Flushed per block: a lost viewer or a full disk shows here, not only at the end.
             self._guard(stream, t0, self._send_block, stream, block)
 
     def close(self, status: str, events: Sequence[Event]) -> None:
-        end = max([float(self._t[-1][-1]) if self._t else 0.0, *(e.t for e in events)])
+        end = max([self._trace.last_t, *(e.t for e in events)])
         for stream in list(self._streams):
             if self._guard(stream, end, self._finish, stream.rec, status, events):
                 self._guard(stream, end, self._rename, stream)
@@ -405,8 +401,8 @@ class RerunSink:
             level = EVENT_LEVEL.get(e.kind, "ERROR")
             rec.log("events", rr.TextLog(f"{e.kind}: {e.detail}", level=level))
             rec.log("plots/theta/events", rr.Scalars(self._theta_at(e.t)))
-        if self._t:  # the run's last row, or its last event if that came later
-            rec.set_time(TIMELINE, duration=max([float(self._t[-1][-1]), *(e.t for e in events)]))
+        if self._trace.rows:  # the run's last row, or its last event if that came later
+            rec.set_time(TIMELINE, duration=max([self._trace.last_t, *(e.t for e in events)]))
         level = "INFO" if status == "completed" else "ERROR"
         rec.log("events", rr.TextLog(f"run {status}", level=level))
         rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
@@ -416,11 +412,8 @@ class RerunSink:
 
     def _theta_at(self, t: float) -> float:
         """θ in degrees at time t (the marker's height in the tilt panel)."""
-        if not self._t:
-            return 0.0
-        return math.degrees(
-            float(np.interp(t, np.concatenate(self._t), np.concatenate(self._theta)))
-        )
+        tr = self._trace
+        return math.degrees(float(np.interp(t, tr.t, tr.theta))) if tr.rows else 0.0
 
     def _log_static(self, rec: Any, scenario: Scenario, metadata: dict[str, str]) -> None:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -524,9 +517,35 @@ class RerunSink:
                 ),
             ),
         )
-        # The path travelled so far, as of the block's end (thinned to ~2000 points).
-        x = np.concatenate(self._x)
-        x = x[:: max(1, len(x) // 2000)]
+        # The path travelled so far, as of the block's end (thinned: bounded however long).
+        x = self._trace.x
         rec.set_time(TIMELINE, duration=float(t[-1]))
         pts = np.column_stack([x, np.zeros(len(x)), np.full(len(x), 0.002)])
         rec.log("world/path", rr.LineStrips3D([pts], colors=[[240, 160, 40]], radii=[0.01]))
+
+
+class _Trace:
+    """t, x and θ of the run so far, thinned to at most ``LIMIT`` points however long the
+    run (every second point is dropped, and the stride doubled, when it fills): what the
+    path drawing and the event markers need, in bounded memory."""
+
+    LIMIT = 4096
+
+    def __init__(self) -> None:
+        self.t = self.x = self.theta = np.zeros(0)
+        self.stride = 1
+        self.rows = 0
+        self.last_t = 0.0
+
+    def add(self, t: np.ndarray, x: np.ndarray, theta: np.ndarray) -> None:
+        if not len(t):
+            return
+        first = (-self.rows) % self.stride  # keep the stride across blocks
+        self.t = np.concatenate([self.t, t[first :: self.stride]])
+        self.x = np.concatenate([self.x, x[first :: self.stride]])
+        self.theta = np.concatenate([self.theta, theta[first :: self.stride]])
+        self.rows += len(t)
+        self.last_t = float(t[-1])
+        while len(self.t) > self.LIMIT:
+            self.t, self.x, self.theta = self.t[::2], self.x[::2], self.theta[::2]
+            self.stride *= 2

@@ -501,3 +501,26 @@ def test_the_log_records_every_verdict_and_the_event_behind_it(tmp_path: Path) -
     assert len(verdict) == 1 and verdict[0]["detail"].startswith("FAIL: left the rho1 envelope")
     left = next(e for e in events if e["kind"] == "rho1_envelope_left")
     assert left["t"] == pytest.approx(0.531, abs=0.002)
+
+
+def test_a_long_logged_run_streams_in_bounded_memory(tmp_path: Path) -> None:
+    """Peak RSS of `segway-mj run` with its MCAP log: ten times the duration, about the same
+    memory (it used to grow by 0.55 MB per simulated second)."""
+    import subprocess
+
+    code = (
+        "import resource, sys\n"
+        "from segway_mj.cli import main\n"
+        "code = main(sys.argv[1:])\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+        "sys.exit(code)\n"
+    )
+    peaks = []
+    for seconds in (30, 300):
+        argv = ["run", "paper-fig2", "--set", f"duration_s={seconds}", "--out", str(tmp_path)]
+        proc = subprocess.run(
+            [sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=300
+        )
+        assert proc.returncode in (0, 1), proc.stderr
+        peaks.append(int(proc.stderr.strip().splitlines()[-1]) / 1024)  # MB
+    assert peaks[1] - peaks[0] < 20.0, peaks  # 270 simulated seconds more
