@@ -274,3 +274,23 @@ def test_a_non_finite_torque_is_a_controller_error_with_the_log_finished(tmp_pat
         simulate(short("paper-fig2", 4.0), controller=NaNAt2(), sinks=[McapSink(path)])
     cols, meta = read_log(path)
     assert meta["run"]["status"] == "error" and cols["t"][-1] < 2.0
+
+
+def test_the_compiled_law_and_its_uncompiled_source_give_the_same_paper_fig2():
+    """paper-fig2 with the PPC compiled (native loop, and MuJoCo's callback) and with the
+    same source run by CPython (ppc_step.py_func, called from the Python path): every
+    logged field and every statistic identical, bit for bit."""
+    from segway_mj.controllers import PPC
+
+    class Uncompiled(PPC):  # overrides __call__: the compiled law no longer stands for it
+        def __call__(self, t, *state):
+            return super().__call__(t, *state)
+
+    sc = scenario.load("paper-fig2")
+    ref = simulate(sc, controller=Uncompiled())
+    assert ref.controller_name == "Uncompiled"
+    for hook in ("loop", "callback"):
+        run = simulate(sc, hook=hook)
+        for name in STATE_FIELDS:
+            np.testing.assert_array_equal(run.log[name], ref.log[name], err_msg=name)
+        assert run.stats == ref.stats and run.events == ref.events
