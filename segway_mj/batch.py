@@ -106,7 +106,7 @@ def _class_is_compiled(ref: str) -> bool:
     return runs_compiled(cls)
 
 
-@lru_cache(maxsize=1024)
+@lru_cache(maxsize=4096)  # a design is 4 gains
 def _lqr_law(params: PlantParams, timestep: float, control_period: float, w: LQRWeights) -> Any:
     plant = Plant(params, timestep=timestep)
     A, B = plant.linearize(control_period=control_period)

@@ -66,7 +66,7 @@ def load_model(
     return spec.compile()
 
 
-@lru_cache(maxsize=1024)
+@lru_cache(maxsize=32)  # a compiled model is about 1 MB
 def compiled_model(params: PlantParams, timestep: float | None = None) -> mujoco.MjModel:
     """:func:`load_model`, compiled once per (parameters, timestep) and shared: a model is
     read-only while runs step it (each run has its own ``MjData``), so a sweep whose runs

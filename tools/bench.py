@@ -123,14 +123,17 @@ def single_bench(name: str, repeat: int) -> int:
     return 0
 
 
-def _sweep_file(folder: Path, runs: int, duration: float) -> Path:
+def _sweep_file(folder: Path, runs: int, duration: float, *, plants: bool = True) -> Path:
+    """A grid of about ``runs`` runs of paper-fig2: over plant.m x plant.l (every run its own
+    plant, compiled for it), or over the initial tilt x zeta(0) (one plant)."""
     side = max(1, round(runs**0.5))
-    ms = np.linspace(50.0, 110.0, side).round(6).tolist()
-    ls = np.linspace(0.7, 1.0, max(1, runs // side)).round(6).tolist()
+    a = np.linspace(50.0, 110.0, side) if plants else np.linspace(-30.0, 30.0, side)
+    b = np.linspace(0.7, 1.0, max(1, runs // side)) if plants else np.linspace(0, 1.5, runs // side)
+    keys = ("plant.m", "plant.l") if plants else ("initial.theta_deg", "controller.ppc.zeta0")
     path = folder / f"bench-{runs}.toml"
     path.write_text(
         f'name = "bench-{runs}"\nbase = "paper-fig2"\nset = ["duration_s={duration}"]\n'
-        f'[grid]\n"plant.m" = {ms}\n"plant.l" = {ls}\n',
+        f'[grid]\n"{keys[0]}" = {a.round(6).tolist()}\n"{keys[1]}" = {b.round(6).tolist()}\n',
         encoding="utf-8",
     )
     return path
@@ -216,10 +219,13 @@ def startup_bench() -> int:
 
 def memory_bench(runs: int) -> int:
     """Peak RSS of a sweep process against the number of runs (very short runs)."""
-    print(f"peak RSS of `segway-mj sweep` (runs of 0.05 s), {os.cpu_count()} workers")
+    print(
+        f"peak RSS of `segway-mj sweep` (runs of 0.05 s over theta(0) x zeta(0)), "
+        f"{os.cpu_count()} workers"
+    )
     with tempfile.TemporaryDirectory() as tmp:
-        for n in (1000, runs):
-            spec = _sweep_file(Path(tmp), n, 0.05)
+        for n in (1000, 10_000, runs):
+            spec = _sweep_file(Path(tmp), n, 0.05, plants=False)
             code = (
                 "import resource, sys\n"
                 "from segway_mj.cli import main\n"
