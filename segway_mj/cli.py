@@ -21,9 +21,20 @@ from segway_mj.sim import ControllerError
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+def one_line(text: object) -> str:
+    """``text`` as one line of printable characters: a newline, a carriage return or a
+    terminal escape in a value the user gave (a --set string, a file name) is shown escaped,
+    so that an error stays one line and cannot rewrite the terminal."""
+    s = str(text)
+    if s.isprintable():
+        return s
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2, as for every bad input
-        self.exit(EXIT_BAD_INPUT, f"segway-mj: error: {message} (see {self.prog} --help)\n")
+        line = one_line(f"{message} (see {self.prog} --help)")
+        self.exit(EXIT_BAD_INPUT, f"segway-mj: error: {line}\n")
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -207,18 +218,19 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _check(args)
     except (ScenarioError, ControllerLoadError, LogError, RerunUnavailable) as exc:
         # RerunUnavailable: a viewer that went away between the check and the run.
-        print(f"segway-mj: error: {exc}", file=sys.stderr)
+        print(f"segway-mj: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except ControllerError as exc:
         kept = f" (the log up to then is finished in {exc.log})" if exc.log else ""
-        print(f"segway-mj: error: controller: {exc}{kept}", file=sys.stderr)
+        print(f"segway-mj: error: {one_line(f'controller: {exc}{kept}')}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:  # `segway-mj list | head`: the reader left, nothing went wrong
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
     except OSError as exc:  # an output that could not be written (a full disk, ...)
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"segway-mj: error: {where}cannot write: {exc.strerror or exc}", file=sys.stderr)
+        line = one_line(f"{where}cannot write: {exc.strerror or exc}")
+        print(f"segway-mj: error: {line}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 
@@ -326,7 +338,7 @@ def _check_writable(path: Path, flag: str, *, folder: bool = False) -> None:
 
 
 def _warn(message: str) -> None:
-    print(f"segway-mj: warning: {message}", file=sys.stderr)
+    print(f"segway-mj: warning: {one_line(message)}", file=sys.stderr)
 
 
 def _load(ref: str, args: argparse.Namespace) -> Scenario:

@@ -15,6 +15,7 @@ from segway_mj.controllers.lqr import LQRWeights
 from segway_mj.controllers.ppc import ppc_step
 from segway_mj.dynamics import accelerations
 from segway_mj.evaluate import Summary, summarize
+from segway_mj.outputs import atomic_output
 from segway_mj.progress import Progress
 from segway_mj.scenario import Scenario
 from segway_mj.sim import RunResult, simulate
@@ -422,7 +423,10 @@ def write_figures(runs: Runs, out: Path) -> dict[str, Any]:
     files: dict[str, Any] = {}
     for f, fig, numbers in draw(runs):
         try:
-            fig.savefig(out / f.file)
+            # Under its name only when whole: a signal or a full disk mid-write leaves no
+            # half image (the partial is removed, an older image of that name is kept).
+            with atomic_output(out / f.file) as tmp:
+                fig.savefig(tmp, format="png")
         finally:
             plt.close(fig)
         files[f.key] = out / f.file

@@ -460,11 +460,7 @@ def read_log(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, dict[st
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
-    try:
-        f = open(path, "rb")
-    except OSError as exc:
-        raise LogError(f"{path}: cannot read: {exc.strerror}") from None
-    with f:
+    with _open_input(path) as f:
         try:
             reader = make_reader(f)
             payloads = [m.data for _, _, m in reader.iter_messages(topics=[STATE_TOPIC])]
@@ -478,6 +474,26 @@ def read_log(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, dict[st
 
 class LogError(ValueError):
     """An MCAP file that cannot be read as a segway-mj log."""
+
+
+def _open_input(path: str | Path) -> IO[bytes]:
+    """``path`` opened for reading if it is a regular file, else a :class:`LogError`.
+
+    Opened without blocking first: a FIFO with no writer would otherwise wait forever.
+    """
+    import stat
+
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read: {exc.strerror}") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        kind = "a directory" if stat.S_ISDIR(mode) else "a device, FIFO or socket"
+        raise LogError(f"{path}: not a regular file ({kind}): a log is an MCAP file")
+    os.set_blocking(fd, True)
+    return os.fdopen(fd, "rb")
 
 
 def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
@@ -499,10 +515,7 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
     meta: list[Metadata] = []
     complete = True
     started = False
-    try:
-        f = src.open("rb")
-    except OSError as exc:
-        raise LogError(f"{src}: cannot read: {exc.strerror}") from None
+    f = _open_input(src)
     # Only a finished file ever appears under the output name; a failure leaves nothing.
     with f, atomic_output(dst) as tmp, tmp.open("wb") as out:
         writer = Writer(out, compression=CompressionType.ZSTD)

@@ -24,6 +24,8 @@ from segway_mj.outputs import atomic_output, check_output
 from segway_mj.scenario import Expect, Scenario, ScenarioError
 
 SWEEP_DIR = scenario_mod.SCENARIO_DIR / "sweeps"
+# A bound on one sweep's runs: days of work at any duration, and points that fit in memory.
+MAX_RUNS = 1_000_000
 _TOP = ("name", "description", "base", "controller", "set", "grid", "random", "plot", "chunk")
 
 
@@ -107,6 +109,11 @@ def load(ref: str | Path) -> Sweep:
             if len(names) > 1:
                 zipped.append(tuple(names))
             factors.append([tuple(v) if len(names) > 1 else (v,) for v in values])
+        count = math.prod(len(f) for f in factors)
+        if count > MAX_RUNS:  # refused before the product is built in memory
+            raise ScenarioError(
+                source, "grid", f"must make <= {MAX_RUNS:,} runs, got {count:,} combinations"
+            )
         points = [tuple(itertools.chain(*combo)) for combo in itertools.product(*factors)]
     else:
         if not isinstance(rand, dict):
@@ -116,8 +123,12 @@ def load(ref: str | Path) -> Sweep:
             raise ScenarioError(
                 source, "random.samples", f"must be an integer >= 1, got {samples!r}"
             )
-        if not isinstance(seed, int):
-            raise ScenarioError(source, "random.seed", "must be an integer")
+        if samples > MAX_RUNS:
+            raise ScenarioError(
+                source, "random.samples", f"must be <= {MAX_RUNS:,} runs, got {samples!r}"
+            )
+        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+            raise ScenarioError(source, "random.seed", f"must be an integer >= 0, got {seed!r}")
         bounds = {k: v for k, v in rand.items() if k not in ("samples", "seed")}
         if not bounds:
             raise ScenarioError(source, "random", "name at least one KEY = [low, high]")
@@ -131,6 +142,10 @@ def load(ref: str | Path) -> Sweep:
                 and b[0] <= b[1]
             ):
                 raise ScenarioError(source, f"random.{key}", "must be [low, high] with low <= high")
+            if not math.isfinite(float(b[1]) - float(b[0])):  # numpy cannot draw from it
+                raise ScenarioError(
+                    source, f"random.{key}", f"must be finite with a finite width, got {b!r}"
+                )
             axes.append(key)
             cols.append(rng.uniform(b[0], b[1], samples).round(12).tolist())
         points = list(zip(*cols, strict=True))

@@ -22,3 +22,14 @@ def _rerun_analytics_off() -> None:
     exe = shutil.which("rerun", path=str(Path(sys.executable).parent))
     if exe is not None:
         subprocess.run([exe, "analytics", "disable"], capture_output=True, timeout=60, check=False)
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """The property tests' figures (README, "Reliability"), whatever -s says."""
+    import reliability
+
+    if not reliability.TALLY:
+        return
+    figures = ", ".join(f"{k} {reliability.TALLY[k]}" for k in reliability.TALLY_ORDER)
+    terminalreporter.write_line(f"reliability: {figures}")
+    terminalreporter.config.cache.set("segway-mj/reliability", dict(reliability.TALLY))

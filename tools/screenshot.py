@@ -30,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
         [
             binary,
             "--headless",
+            "--bind",
+            "127.0.0.1",  # the viewer's own default is every interface
             "--renderer",
             "vulkan",
             "--window-size",

@@ -1,0 +1,271 @@
+"""What the property tests share: the tallies the README cites, output validity, sockets,
+small filesystems and the command line run in-process or as a real process.
+
+The tallies (cases fuzzed, signals sent, faults injected, outputs checked and lost) are
+printed at the end of every pytest session (``conftest.py``) and kept in pytest's cache
+(``.pytest_cache/v/segway-mj/reliability``), so a full run gives the README's figures.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import shutil
+import signal
+import socket
+import stat
+import subprocess
+import sys
+from collections import Counter
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "RUST_LOG": "off"}
+ENV.pop("DISPLAY", None)
+ENV.pop("WAYLAND_DISPLAY", None)
+CLI = [sys.executable, "-m", "segway_mj.cli"]
+
+TALLY: Counter[str] = Counter()
+TALLY_ORDER = ("cases fuzzed", "signals sent", "faults injected", "outputs checked", "outputs lost")
+
+
+def tally(kind: str, n: int = 1) -> None:
+    assert kind in TALLY_ORDER, kind
+    TALLY[kind] += n
+
+
+# ---------------------------------------------------------------- outputs
+
+
+def _png_problem(path: Path) -> str | None:
+    data = path.read_bytes()
+    if not data.startswith(b"\x89PNG\r\n\x1a\n") or not data.endswith(b"IEND\xaeB`\x82"):
+        return "not a whole PNG (signature or IEND chunk missing)"
+    from PIL import Image
+
+    try:
+        with Image.open(path) as im:
+            im.load()  # decodes every row: a truncated image raises here
+    except Exception as exc:
+        return f"PNG does not decode: {exc}"
+    return None
+
+
+def output_problem(path: Path) -> str | None:
+    """Why ``path``, a finished output of this tool, is not valid (None: it is)."""
+    suffix = path.suffix
+    try:
+        if suffix == ".partial":
+            return "a partial file left behind"
+        if suffix == ".mcap":
+            from segway_mj.mcap_log import read_log
+
+            _, meta = read_log(path)
+            if "recovered" in meta:  # a recover output: finished, read back as any log
+                return None
+            status = meta.get("run", {}).get("status")
+            if status not in ("completed", "diverged", "interrupted", "error"):
+                return f"MCAP run status {status!r}"
+            return None
+        if suffix == ".parquet":
+            import pyarrow.parquet as pq
+
+            pq.read_table(path)
+            return None
+        if suffix == ".png":
+            return _png_problem(path)
+        if suffix == ".rrd":
+            return None if path.stat().st_size > 0 else "an empty recording"
+        return None if path.stat().st_size > 0 else "an empty file"
+    except Exception as exc:
+        return f"{type(exc).__name__}: {exc}"
+
+
+def check_outputs(paths: Sequence[Path]) -> list[str]:
+    """Validate every finished output; tallies them, and the lost (invalid) ones."""
+    problems = []
+    for p in paths:
+        tally("outputs checked")
+        why = output_problem(p)
+        if why is not None:
+            tally("outputs lost")
+            problems.append(f"{p}: {why}")
+    return problems
+
+
+def partials(folder: Path) -> list[Path]:
+    return [p for p in folder.rglob("*") if p.name.endswith(".partial")]
+
+
+def snapshot(folder: Path) -> dict[Path, tuple[int, int, int]]:
+    """Every entry under ``folder``: (file type, size, mtime_ns); not following links."""
+    out = {}
+    for p in [folder, *folder.rglob("*")]:
+        with contextlib.suppress(OSError):
+            st = os.lstat(p)
+            out[p] = (stat.S_IFMT(st.st_mode), st.st_size, st.st_mtime_ns)
+    return out
+
+
+# ---------------------------------------------------------------- stderr
+
+
+PROGRESS = re.compile(r"^\r?\[[#-]+\] ")
+
+
+def error_lines(err: str) -> list[str]:
+    """stderr without warnings and progress-bar lines: what must be at most one error."""
+    return [
+        line
+        for line in err.replace("\r", "\n").splitlines()
+        if line.strip() and not line.startswith("segway-mj: warning:") and not PROGRESS.match(line)
+    ]
+
+
+def assert_clean_stderr(code: int, err: str) -> None:
+    """No traceback; exit 2 is one error line, exit 0/1 none."""
+    assert "Traceback" not in err, err
+    lines = error_lines(err)
+    if code == 2:
+        assert len(lines) == 1 and lines[0].startswith("segway-mj: error: "), err
+    else:
+        assert lines == [], err
+
+
+# ---------------------------------------------------------------- processes
+
+
+def cli_in_process(argv: Sequence[str]) -> int:
+    """``segway_mj.cli.main(argv)``, with argparse's exits taken as exit codes."""
+    from segway_mj.cli import main
+
+    try:
+        return main(list(argv))
+    except SystemExit as exc:
+        assert isinstance(exc.code, int), exc.code
+        return exc.code
+
+
+def cli_process(*argv: str | Path, cwd: Path | None = None, **popen: Any) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [*CLI, *map(str, argv)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        cwd=cwd,
+        **popen,
+    )
+
+
+def catches(pid: int, sig: int) -> bool:
+    """Whether process ``pid`` has a handler for ``sig`` (its SigCgt mask, /proc)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    m = re.search(r"^SigCgt:\s*([0-9a-f]+)$", status, re.MULTILINE)
+    return bool(m and int(m[1], 16) >> (sig - 1) & 1)
+
+
+def children(pid: int) -> list[int]:
+    """Every descendant of ``pid`` (from /proc)."""
+    parent: dict[int, int] = {}
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            with contextlib.suppress(OSError, IndexError, ValueError):
+                fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+                parent[int(proc.name)] = int(fields[1])
+    out, frontier = [], [pid]
+    while frontier:
+        p = frontier.pop()
+        kids = [c for c, pp in parent.items() if pp == p]
+        out += kids
+        frontier += kids
+    return out
+
+
+# ---------------------------------------------------------------- sockets
+
+
+def _address(hex_addr: str) -> tuple[str, int]:
+    host, port = hex_addr.split(":")
+    raw = bytes.fromhex(host)
+    if len(raw) == 4:
+        return socket.inet_ntop(socket.AF_INET, raw[::-1]), int(port, 16)
+    words = b"".join(raw[i : i + 4][::-1] for i in range(0, 16, 4))
+    return socket.inet_ntop(socket.AF_INET6, words), int(port, 16)
+
+
+def listening(pid: int) -> list[tuple[str, str, int]]:
+    """(protocol, address, port) of every TCP socket ``pid`` listens on and every UDP
+    socket it has bound (what ``ss -ltnup`` shows for it)."""
+    inodes = set()
+    with contextlib.suppress(OSError):
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            with contextlib.suppress(OSError):
+                m = re.fullmatch(r"socket:\[(\d+)\]", os.readlink(fd))
+                if m:
+                    inodes.add(m[1])
+    out = []
+    for proto in ("tcp", "tcp6", "udp", "udp6"):
+        with contextlib.suppress(OSError):
+            for line in Path(f"/proc/net/{proto}").read_text().splitlines()[1:]:
+                f = line.split()
+                if f[9] in inodes and f[3] == ("0A" if proto.startswith("tcp") else "07"):
+                    out.append((proto, *_address(f[1])))
+    return out
+
+
+LOOPBACK = ("127.0.0.1", "::1", "::ffff:127.0.0.1")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+# ---------------------------------------------------------------- filesystems
+
+
+def need_root_mount() -> None:
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a tmpfs needs root")
+
+
+@contextlib.contextmanager
+def tmpfs(where: Path, size: str = "1m") -> Iterator[Path]:
+    """A real small filesystem at ``where`` (root only; skips elsewhere)."""
+    need_root_mount()
+    where.mkdir(parents=True, exist_ok=True)
+    proc = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(where)],
+        capture_output=True,
+        text=True,
+    )
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+def remount(where: Path, mode: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        ["mount", "-o", f"remount,{mode}", str(where)], capture_output=True, text=True
+    )
+
+
+def kill_quietly(proc: subprocess.Popen[Any], sig: int = signal.SIGKILL) -> None:
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(sig)
+    with contextlib.suppress(subprocess.TimeoutExpired):
+        proc.wait(timeout=30)
