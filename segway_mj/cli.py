@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -547,11 +548,14 @@ def _sweep(args: argparse.Namespace) -> int:
         sweep_mod.plot(spec, result["rows"], plot_path, axes)
         print(f"map               {plot_path}")
     if result["interrupted"]:
+        # The runner caught the stop signal to keep the finished runs: exit as it asks.
+        signum = signals.received() or int(signal.SIGINT)
+        name = signal.Signals(signum).name
         print(
-            "segway-mj: interrupted; the finished runs are kept (run again to resume)",
+            f"segway-mj: interrupted ({name}); the finished runs are kept (run again to resume)",
             file=sys.stderr,
         )
-        return EXIT_INTERRUPTED
+        return 128 + signum
     return EXIT_OK
 
 

@@ -22,6 +22,7 @@ class Interrupted(KeyboardInterrupt):
 
 _held = 0
 _pending: list[int] = []
+_received: list[int] = []  # the stop signal of this command, once one came
 
 
 def _handler(signum: int, frame: Any) -> None:
@@ -30,6 +31,7 @@ def _handler(signum: int, frame: Any) -> None:
     for sig in STOP_SIGNALS:
         if signal.getsignal(sig) is _handler:
             signal.signal(sig, signal.SIG_IGN)
+    _received[:] = [signum]
     if _held:
         _pending.append(signum)  # raised when the message in flight is whole
         return
@@ -46,6 +48,7 @@ def install() -> dict[int, Any]:
     if threading.current_thread() is not threading.main_thread():
         return {}
     _pending.clear()
+    _received.clear()
     previous: dict[int, Any] = {}
     for sig in STOP_SIGNALS:
         if signal.getsignal(sig) is not signal.SIG_IGN:
@@ -74,6 +77,12 @@ def held() -> Iterator[None]:
             signum = _pending[0]
             _pending.clear()
             raise Interrupted(signum)
+
+
+def received() -> int | None:
+    """The stop signal that came since :func:`install`, if one did: for work that catches
+    the :class:`Interrupted` itself to keep what it finished (a sweep)."""
+    return _received[0] if _received else None
 
 
 def exit_code(exc: KeyboardInterrupt) -> tuple[int, str]:
