@@ -192,6 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
     # SIGTERM and SIGHUP stop a run as Ctrl-C does: status interrupted, logs finished.
     previous = signals.install()
+    mujoco_log = _quiet_mujoco()
     try:
         return _dispatch(args)
     except KeyboardInterrupt as exc:
@@ -199,7 +200,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"segway-mj: interrupted ({name}); logs written so far are finished", file=sys.stderr)
         return code
     finally:
+        mujoco_log.set()
         signals.restore(previous)
+
+
+def _quiet_mujoco() -> Any:
+    """Turn MuJoCo's own warning output off (its lines on stderr and the MUJOCO_LOG.TXT it
+    would leave in the current folder): a run ends at the step MuJoCo warns, and its verdict
+    names the warning. Returns the previous setting, to restore. Processes forked for a
+    sweep inherit it."""
+    import mujoco
+
+    previous = mujoco.MjLogConfig.get()
+    quiet = mujoco.MjLogConfig.get()
+    quiet.logto_console = False
+    quiet.logto_file = False
+    quiet.set()
+    return previous
 
 
 def _dispatch(args: argparse.Namespace) -> int:
