@@ -273,7 +273,7 @@ class PD:
     def reset(self, *, control_period):
         pass
 
-    def __call__(self, t, theta, theta_dot, wheel_rate):
+    def __call__(self, t, theta, theta_dot, wheel_angle, wheel_rate):
         return 300.0 * theta + 60.0 * theta_dot
 """
 BOOM_CONTROLLER = """
@@ -281,7 +281,7 @@ class Boom:
     def reset(self, *, control_period):
         pass
 
-    def __call__(self, t, theta, theta_dot, wheel_rate):
+    def __call__(self, t, theta, theta_dot, wheel_angle, wheel_rate):
         if t > 0.02:
             raise RuntimeError("boom")
         return 0.0
