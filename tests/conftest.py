@@ -32,4 +32,6 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
         return
     figures = ", ".join(f"{k} {reliability.TALLY[k]}" for k in reliability.TALLY_ORDER)
     terminalreporter.write_line(f"reliability: {figures}")
-    terminalreporter.config.cache.set("segway-mj/reliability", dict(reliability.TALLY))
+    cache = getattr(terminalreporter.config, "cache", None)  # absent with -p no:cacheprovider
+    if cache is not None:
+        cache.set("segway-mj/reliability", dict(reliability.TALLY))
