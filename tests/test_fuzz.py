@@ -691,3 +691,52 @@ def test_fuzz_properties_hold_in_a_real_process(
     tally("cases fuzzed")
     assert proc.returncode == expected, err
     w.outcome(proc.returncode, err)
+
+
+# ---------------------------------------------------------------- what the fuzz found, pinned
+
+
+def test_a_fifo_or_a_folder_given_as_a_log_is_refused_not_waited_on(
+    place: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Reading a FIFO with no writer would block forever: it is refused at once."""
+    for argv in (["recover", "fifo", "-o", "x.mcap"], ["replay", "fifo", "--rrd", "x.rrd"]):
+        assert run_case(place, capsys, argv) == 2
+    assert run_case(place, capsys, ["replay", "adir", "--rrd", "x.rrd"]) == 2
+
+
+def test_a_control_character_in_a_value_stays_escaped_in_one_line(
+    place: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    w = place()
+    capsys.readouterr()
+    # The raw assignment is quoted back in the rule: "(with --set plant.m.x=...)".
+    assert cli_in_process(["run", "short.toml", "--set", "plant.m.x=a\r\x1b[2Jb\nc"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "\r" not in err and "\x1b" not in err
+    assert "plant.m.x=a\\r\\x1b[2Jb\\nc" in err
+    w.outcome(2, err)
+
+
+def test_a_sweep_beyond_the_run_limit_is_refused_before_anything_is_built(
+    place: Any, capsys: pytest.CaptureFixture[str]
+) -> None:
+    w = place()
+    values = "[" + ", ".join(str(40.0 + i) for i in range(20)) + "]"
+    keys = ["plant.m", "plant.M", "plant.l", "plant.r", "plant.Ib"]
+    (w.dir / "huge.toml").write_text(
+        'name = "huge"\nbase = "short.toml"\n[grid]\n'
+        + "".join(f'"{k}" = {values}\n' for k in keys)
+    )
+    (w.dir / "seed.toml").write_text(
+        'name = "seed"\nbase = "short.toml"\n[random]\nsamples = 2\nseed = -1\n'
+        '"plant.m" = [1.0, 2.0]\n'
+    )
+    w.before = snapshot(w.dir)
+    for spec, rule in (("huge.toml", "must make <= 1,000,000 runs"), ("seed.toml", ">= 0")):
+        capsys.readouterr()
+        with time_limit(30):
+            code = cli_in_process(["sweep", spec, "-o", "r.parquet"])
+        err = capsys.readouterr().err
+        assert code == 2 and rule in err, err
+        w.outcome(code, err)
