@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -21,9 +22,20 @@ from segway_mj.sim import ControllerError
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+def one_line(text: object) -> str:
+    """``text`` as one line of printable characters: a newline, a carriage return or a
+    terminal escape in a value the user gave (a --set string, a file name) is shown escaped,
+    so that an error stays one line and cannot rewrite the terminal."""
+    s = str(text)
+    if s.isprintable():
+        return s
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # one line, exit 2, as for every bad input
-        self.exit(EXIT_BAD_INPUT, f"segway-mj: error: {message} (see {self.prog} --help)\n")
+        line = one_line(f"{message} (see {self.prog} --help)")
+        self.exit(EXIT_BAD_INPUT, f"segway-mj: error: {line}\n")
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -180,6 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _build_parser().parse_args(argv)
     # SIGTERM and SIGHUP stop a run as Ctrl-C does: status interrupted, logs finished.
     previous = signals.install()
+    mujoco_log = _quiet_mujoco()
     try:
         return _dispatch(args)
     except KeyboardInterrupt as exc:
@@ -187,7 +200,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"segway-mj: interrupted ({name}); logs written so far are finished", file=sys.stderr)
         return code
     finally:
+        mujoco_log.set()
         signals.restore(previous)
+
+
+def _quiet_mujoco() -> Any:
+    """Turn MuJoCo's own warning output off (its lines on stderr and the MUJOCO_LOG.TXT it
+    would leave in the current folder): a run ends at the step MuJoCo warns, and its verdict
+    names the warning. Returns the previous setting, to restore. Processes forked for a
+    sweep inherit it."""
+    import mujoco
+
+    previous = mujoco.MjLogConfig.get()
+    quiet = mujoco.MjLogConfig.get()
+    quiet.logto_console = False
+    quiet.logto_file = False
+    quiet.set()
+    return previous
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -207,18 +236,19 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _check(args)
     except (ScenarioError, ControllerLoadError, LogError, RerunUnavailable) as exc:
         # RerunUnavailable: a viewer that went away between the check and the run.
-        print(f"segway-mj: error: {exc}", file=sys.stderr)
+        print(f"segway-mj: error: {one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except ControllerError as exc:
         kept = f" (the log up to then is finished in {exc.log})" if exc.log else ""
-        print(f"segway-mj: error: controller: {exc}{kept}", file=sys.stderr)
+        print(f"segway-mj: error: {one_line(f'controller: {exc}{kept}')}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:  # `segway-mj list | head`: the reader left, nothing went wrong
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
     except OSError as exc:  # an output that could not be written (a full disk, ...)
         where = f"{exc.filename}: " if exc.filename else ""
-        print(f"segway-mj: error: {where}cannot write: {exc.strerror or exc}", file=sys.stderr)
+        line = one_line(f"{where}cannot write: {exc.strerror or exc}")
+        print(f"segway-mj: error: {line}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
 
@@ -326,7 +356,7 @@ def _check_writable(path: Path, flag: str, *, folder: bool = False) -> None:
 
 
 def _warn(message: str) -> None:
-    print(f"segway-mj: warning: {message}", file=sys.stderr)
+    print(f"segway-mj: warning: {one_line(message)}", file=sys.stderr)
 
 
 def _load(ref: str, args: argparse.Namespace) -> Scenario:
@@ -536,11 +566,14 @@ def _sweep(args: argparse.Namespace) -> int:
         sweep_mod.plot(spec, result["rows"], plot_path, axes)
         print(f"map               {plot_path}")
     if result["interrupted"]:
+        # The runner caught the stop signal to keep the finished runs: exit as it asks.
+        signum = signals.received() or int(signal.SIGINT)
+        name = signal.Signals(signum).name
         print(
-            "segway-mj: interrupted; the finished runs are kept (run again to resume)",
+            f"segway-mj: interrupted ({name}); the finished runs are kept (run again to resume)",
             file=sys.stderr,
         )
-        return EXIT_INTERRUPTED
+        return 128 + signum
     return EXIT_OK
 
 

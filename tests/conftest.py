@@ -50,3 +50,16 @@ def _compiled_code_cached() -> None:
 
     for hook in ("loop", "callback"):
         simulate(sc, controller=Zero(), hook=hook)
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """The property tests' figures (README, "Reliability"), whatever -s says."""
+    import reliability
+
+    if not reliability.TALLY:
+        return
+    figures = ", ".join(f"{k} {reliability.TALLY[k]}" for k in reliability.TALLY_ORDER)
+    terminalreporter.write_line(f"reliability: {figures}")
+    cache = getattr(terminalreporter.config, "cache", None)  # absent with -p no:cacheprovider
+    if cache is not None:
+        cache.set("segway-mj/reliability", dict(reliability.TALLY))
