@@ -435,7 +435,7 @@ def _write_part(output: Path, rows: list[dict[str, Any]]) -> None:
         pq.write_table(pa.Table.from_pylist(rows), tmp)
 
 
-def _stored_tables(output: Path) -> list[Any]:
+def stored_tables(output: Path) -> list[Any]:
     """The results file's table (if any) and every finished part's, unmerged."""
     import pyarrow.parquet as pq
 
@@ -464,7 +464,7 @@ def merge_results(
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tables = [t.replace_schema_metadata(None) for t in _stored_tables(output) if t.num_rows]
+    tables = [t.replace_schema_metadata(None) for t in stored_tables(output) if t.num_rows]
     if tables:
         table = pa.concat_tables(tables, promote_options="permissive")
         if expects is not None:
@@ -608,7 +608,7 @@ def resume_state(sweep: Sweep, output: Path, ids: Sequence[str]) -> tuple[set[st
         except Exception as exc:
             raise ScenarioError(str(output), "file", f"not a results file ({exc})") from None
         old_text = meta.get(b"segway_mj.sweep", b"").decode()
-    stored = [t.column("run_id").to_pylist() for t in _stored_tables(output) if t.num_rows]
+    stored = [t.column("run_id").to_pylist() for t in stored_tables(output) if t.num_rows]
     previous = [rid for column in stored for rid in column]
     if not previous:
         return set(), None

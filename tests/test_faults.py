@@ -116,13 +116,6 @@ def test_a_blow_up_ends_the_run_at_its_step_with_a_named_verdict(
     assert check_outputs([work / "b.mcap"]) == []
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the run's statistics (segway_mj.native / sim.py, being rewritten) take the final "
-    "state after MuJoCo's reset: `segway-mj run blow-up.toml` (a 1e300 N·m pitch pulse at "
-    "1 s) prints 'final theta 0.0000 deg x 0.000 m v 0.0000 m/s' where the last logged row "
-    "has theta = -4.06 deg",
-)
 def test_after_a_blow_up_the_final_state_is_the_last_physical_row(work: Path) -> None:
     from segway_mj import scenario
     from segway_mj.mcap_log import McapSink
@@ -171,6 +164,22 @@ def test_a_disk_that_fills_mid_run_is_one_line_and_no_half_log(tmp_path: Path) -
         assert list(small.iterdir()) == []  # neither a half log nor a partial
 
 
+def first_part(out: Path) -> list[Path]:
+    """The finished chunks a running sweep has written beside its results file."""
+    from segway_mj.sweep import parts_dir
+
+    folder = parts_dir(out)
+    return sorted(folder.glob("*.parquet")) if folder.is_dir() else []
+
+
+def stored(out: Path) -> int:
+    """Rows kept of a stopped sweep: in its results file and in the parts not merged yet
+    (the next run merges them)."""
+    from segway_mj.sweep import stored_tables
+
+    return sum(t.num_rows for t in stored_tables(out))
+
+
 def test_a_disk_that_fills_mid_sweep_keeps_the_chunks_done(
     tmp_path: Path, reference_rows: list[dict[str, Any]]
 ) -> None:
@@ -182,12 +191,12 @@ def test_a_disk_that_fills_mid_sweep_keeps_the_chunks_done(
         proc = cli_process(*argv, cwd=tmp_path)
         try:
             deadline = time.monotonic() + 120
-            while not out.exists():  # the first chunk is written: fill the disk up
+            while not first_part(out):  # the first chunk is written: fill the disk up
                 assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
                 time.sleep(0.005)
-            # Leave less room than the next results file needs beside the current one.
+            # Leave less room than the next part needs.
             st = os.statvfs(small)
-            room = st.f_bavail * st.f_frsize - out.stat().st_size // 2
+            room = st.f_bavail * st.f_frsize - first_part(out)[0].stat().st_size // 2
             with open(small / "filler", "wb") as f:
                 f.write(b"\0" * max(0, room))
             _, err = proc.communicate(timeout=300)
@@ -198,8 +207,8 @@ def test_a_disk_that_fills_mid_sweep_keeps_the_chunks_done(
         assert_clean_stderr(2, err)
         assert "No space left on device" in err
         assert partials(small) == []
-        kept = rows(out)  # what was written before the disk filled is whole
-        assert 0 < len(kept) < len(reference_rows), len(kept)
+        kept = stored(out)  # what was written before the disk filled is whole
+        assert 0 < kept < len(reference_rows), kept
         # Space again: the same command resumes.
         proc = cli_process(*argv, cwd=tmp_path)
         _, err = proc.communicate(timeout=300)
@@ -221,7 +230,7 @@ def test_a_folder_made_read_only_mid_sweep_keeps_the_chunks_done(
         proc = cli_process(*argv, cwd=tmp_path)
         try:
             deadline = time.monotonic() + 120
-            while not out.exists():  # the first chunk is written: make the folder read-only
+            while not first_part(out):  # the first chunk is written: make the folder read-only
                 assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
                 time.sleep(0.005)
             while remount(outs, "ro").returncode != 0:  # busy only while a write is open
@@ -232,8 +241,8 @@ def test_a_folder_made_read_only_mid_sweep_keeps_the_chunks_done(
         assert proc.returncode == 2, err
         assert_clean_stderr(2, err)
         assert "Read-only file system" in err and "faults.parquet" in err
-        kept = rows(out)
-        assert 0 < len(kept) < len(reference_rows)
+        kept = stored(out)  # in the results file or still in its parts: whole either way
+        assert 0 < kept < len(reference_rows)
         assert remount(outs, "rw").returncode == 0
         assert partials(outs) == []
         proc = cli_process(*argv, cwd=tmp_path)

@@ -238,19 +238,19 @@ def test_strings_in_a_scenario_are_never_run(
         assert cli_in_process(["check", "hostile.toml", "--set", f"{key}={PAYLOAD}"]) == 2
     assert cli_in_process(["run", "hostile.toml", "--controller", PAYLOAD, "--no-log"]) == 2
     assert cli_in_process(["run", "hostile.toml", "--controller", "os:system", "--no-log"]) == 2
-    # A sweep runs only the built-in laws: refused before anything is imported.
-    p, setting = json.dumps(PAYLOAD), json.dumps(f"description={PAYLOAD}")
-    (d / "s.toml").write_text(
-        f'name = "s"\nbase = "hostile.toml"\ndescription = {p}\nset = [{setting}]\n'
-        f'[grid]\n"description" = [{p}]\n'
-    )
-    assert cli_in_process(["sweep", "s.toml", "-o", "s.parquet"]) == 2
     capsys.readouterr()
     assert ran(d) == []
     # The same file with a built-in law runs, its strings as mere text.
     (d / "hostile.toml").write_text(hostile("ppc"))
     assert cli_in_process(["run", "hostile.toml", "--mcap", "h.mcap"]) in (0, 1)
     assert cli_in_process(["check", "hostile.toml", "--set", f"description={PAYLOAD!r}"]) in (0, 1)
+    # A sweep with the payload in its strings: it runs, and nothing of the payload does.
+    p, setting = json.dumps(PAYLOAD), json.dumps(f"description={PAYLOAD}")
+    (d / "s.toml").write_text(
+        f'name = "s"\nbase = "hostile.toml"\ndescription = {p}\nset = [{setting}]\n'
+        f'[grid]\n"description" = [{p}]\n'
+    )
+    assert cli_in_process(["sweep", "s.toml", "-o", "s.parquet"]) == 0
     capsys.readouterr()
     assert ran(d) == []
 

@@ -26,7 +26,6 @@ import pytest
 from reliability import (
     catches,
     check_outputs,
-    children,
     cli_process,
     error_lines,
     kill_quietly,
@@ -70,11 +69,10 @@ def start(work: Path, argv: list[str]) -> Any:
     return cli_process(*argv, cwd=work, start_new_session=True)
 
 
-def wait_ready(proc: Any, t0: float, pool: bool) -> float:
+def wait_ready(proc: Any, t0: float) -> float:
     """Until the command has its stop-signal handlers (before that a signal is the
-    interpreter's default: see the test of that window below); for a sweep on a process
-    pool, until its workers are there too."""
-    while not catches(proc.pid, signal.SIGTERM) or (pool and not children(proc.pid)):
+    interpreter's default: see the test of that window below)."""
+    while not catches(proc.pid, signal.SIGTERM):
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() - t0 < 60, "the command never started"
         time.sleep(0.002)
@@ -87,7 +85,7 @@ def execute(
     t0 = time.monotonic()
     proc = start(work, argv)
     try:
-        ready = wait_ready(proc, t0, pool=argv[0] == "sweep" and "--workers" not in argv)
+        ready = wait_ready(proc, t0)
         sent = None
         if sig is not None:
             deadline = t0 + ready + at
@@ -148,19 +146,11 @@ def refs_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return tmp_path_factory.mktemp("references")
 
 
-POOL_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="segway_mj.sweep.local_runner (being rewritten): a stop signal while the process "
-    "pool runs ends in a traceback, AttributeError: 'NoneType' object has no attribute "
-    "'values' (pool._processes is None after shutdown(cancel_futures=True)), exit 1. "
-    "Reproduce: segway-mj sweep rider-mass-height -o /tmp/r.parquet & sleep 3; kill -TERM $!",
-)
 CASES = [
     pytest.param(
         name,
         sig,
         id=f"{name}-{signal.Signals(sig).name}",
-        marks=[POOL_BUG] if name == "sweep" else [],
     )
     for name in COMMANDS
     for sig in SIGNALS
@@ -192,7 +182,8 @@ def test_a_stop_signal_at_a_random_moment(
         assert len(lines) == 1 and lines[0].startswith(f"segway-mj: interrupted ({signame})"), why
     else:  # the signal came after the work was done
         assert got.sent_at is None or got.sent_at > 0.5 * ref.span, why
-        assert got.code == ref.code and lines == [], why
+        # Its work was done; a signal after main() returned meets the default action.
+        assert got.code in (ref.code, -sig) and lines == [], why
     if name == "run" and got.code == 128 + sig and (work / "out" / "run.mcap").exists():
         from segway_mj.mcap_log import read_log
 

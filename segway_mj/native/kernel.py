@@ -113,9 +113,9 @@ def observe(ws: Any, k: int, theta: float) -> None:
 
 
 @njit(cache=True, nogil=True)
-def _stop(ws: Any, why: int, k: int, value: float, st: Any) -> bool:
+def _stop(ws: Any, why: int, k: int, value: float) -> bool:
+    """Stop the run at step ``k``; the final state stays the last physical one seen."""
     ws[STOP], ws[STOP_K], ws[STOP_VALUE] = why, k, value
-    ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]
     return False
 
 
@@ -176,16 +176,17 @@ def begin_step(m: Any, d: Any, ws: Any) -> int:
     mj_getState(m, d, st.ctypes, TIME | QPOS | QVEL)
     t = k * ws[DT]
     if k > 0 and st[0] < 0.5 * t:  # MuJoCo reset the data (time 0): its state blew up
-        _stop(ws, STOP_RESET, k, st[0], st)
+        _stop(ws, STOP_RESET, k, st[0])
         return -1
     for i in range(1, 7):
         if not abs(st[i]) < MAX_STATE:
-            _stop(ws, STOP_UNSTABLE, k, st[i], st)
+            _stop(ws, STOP_UNSTABLE, k, st[i])
             return -1
+    ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]  # a physical state
     theta = st[2]
     observe(ws, k, theta)
     if not abs(theta) < FALL_ANGLE:
-        _stop(ws, STOP_FELL, k, theta, st)
+        _stop(ws, STOP_FELL, k, theta)
         return -1
     _apply_disturbances(m, d, ws, k)
     if int(ws[COUNTDOWN]) != 0:
@@ -217,9 +218,9 @@ def end_step(m: Any, d: Any, ws: Any, due: int, u: float) -> bool:
         so = int(ws[STATE])
         st = ws[so : so + 7]
         if u != u or abs(u) == math.inf:
-            return _stop(ws, STOP_NONFINITE_TORQUE, k, u, st)
+            return _stop(ws, STOP_NONFINITE_TORQUE, k, u)
         if not abs(u) < TORQUE_DIVERGED:
-            return _stop(ws, STOP_TORQUE_DIVERGED, k, u, st)
+            return _stop(ws, STOP_TORQUE_DIVERGED, k, u)
         ws[U] = u
         c = ws[U : U + 1]
         mj_setState(m, d, c.ctypes, CTRL)
@@ -274,11 +275,15 @@ def finish(m_address: int, d_address: int, ws: Any) -> None:
     so = int(ws[STATE])
     st = ws[so : so + 7]
     mj_getState(m, d, st.ctypes, TIME | QPOS | QVEL)
+    k = int(ws[K])
+    if k > 0 and st[0] < 0.5 * k * ws[DT]:  # reset by MuJoCo in the very last step
+        _stop(ws, STOP_RESET, k, st[0])
+        return
     for i in range(1, 7):
         if not abs(st[i]) < MAX_STATE:
-            _stop(ws, STOP_UNSTABLE, int(ws[K]), st[i], st)
+            _stop(ws, STOP_UNSTABLE, k, st[i])
             return
-    observe(ws, int(ws[K]), st[2])
+    observe(ws, k, st[2])
     ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]
 
 
