@@ -10,7 +10,8 @@ Single runs: a scenario's closed loop on each path (the check path, the callback
 and Rerun logging, a Python controller) against the same number of bare ``mj_step`` calls,
 in MuJoCo's own C loop (``mj_step(m, d, nstep=n)``) and in a Python loop. Sweeps: simulated
 steps per second of the batch engine (one thread, every core), of ``segway-mj sweep``
-itself (results written), against open-loop ``mujoco.rollout`` on every core: the ceiling.
+itself (results written), against ``mujoco.rollout`` on every core replaying each run's own
+torques open loop (the same trajectories without the law): the ceiling.
 Each figure is the best of N repetitions, all in this one process on the same model.
 """
 
@@ -139,8 +140,9 @@ def _sweep_file(folder: Path, runs: int, duration: float, *, plants: bool = True
     return path
 
 
-def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> dict[str, Any]:
-    """The sweep engine's ways to run ``scs``, and the open-loop rollout ceiling."""
+def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> tuple[dict[str, Any], int]:
+    """The sweep engine's ways to run ``scs``, the open-loop rollout ceiling last; and the
+    physics steps the closed loops take (a run that falls or diverges stops early)."""
     from mujoco import rollout
 
     from segway_mj import sweep as sweep_mod
@@ -153,14 +155,22 @@ def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> dict[str, 
     for i, (p, sc) in enumerate(zip(plants, scs, strict=True)):
         p.reset(theta=sc.initial.theta)
         mujoco.mj_getState(p.model, p.data, state[i], full)
+    # The ceiling replays each run's own torques open loop: the same states, the same
+    # constraint-solver work per step, no law and no checks.
     control = np.zeros((len(scs), scs[0].steps, 1))
+    closed = 0
+    for i, sc in enumerate(scs):
+        run = simulate(sc, internals=False)
+        tau = run.log["tau_cmd"]
+        control[i, : len(tau) * sc.hold, 0] = np.repeat(tau, sc.hold)
+        closed += run.stats.steps
     datas = [mujoco.MjData(models[0]) for _ in range(cores)]
 
     def cli_sweep() -> None:
         out.unlink(missing_ok=True)
         sweep_mod.run_sweep(spec, out, sweep_mod.local_runner(0), progress=False, workers=cores)
 
-    return {
+    cases = {
         "batch engine, sequential (1 thread)": lambda: simulate_batch(scs, nthread=1),
         f"batch engine, every core ({cores} threads)": lambda: simulate_batch(scs, nthread=0),
         "segway-mj sweep (results written)": cli_sweep,
@@ -168,6 +178,7 @@ def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> dict[str, 
             models, datas, state, control
         ),
     }
+    return cases, closed
 
 
 def sweep_bench(sizes: list[int], duration: float, repeat: int) -> int:
@@ -185,8 +196,11 @@ def sweep_bench(sizes: list[int], duration: float, repeat: int) -> int:
             out = Path(tmp) / f"bench-{runs}.parquet"
             simulate_batch(scs[:2], nthread=1)  # compiled code loaded before timing
             reps = repeat if runs <= 512 else 1
-            cases = _sweep_cases(spec, scs, out, cores)
-            rates = {case: steps / _best(fn, reps) for case, fn in cases.items()}
+            cases, closed = _sweep_cases(spec, scs, out, cores)
+            rates = {
+                case: (steps if "ceiling" in case else closed) / _best(fn, reps)
+                for case, fn in cases.items()
+            }
             ceiling = rates[list(cases)[-1]]
             seq = rates[next(iter(cases))]
             for case, r in rates.items():
