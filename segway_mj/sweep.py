@@ -28,7 +28,14 @@ from typing import Any
 import numpy as np
 
 from segway_mj import scenario as scenario_mod
-from segway_mj.batch import Cancelled, RunSummary, error_summary, is_compiled, simulate_batch
+from segway_mj.batch import (
+    Cancelled,
+    RunSummary,
+    error_summary,
+    is_compiled,
+    run_one,
+    simulate_batch,
+)
 from segway_mj.outputs import atomic_output, check_output
 from segway_mj.scenario import Expect, Scenario, ScenarioError
 
@@ -270,7 +277,8 @@ def local_runner(workers: int = 0) -> Runner:
         def submit(chunk: list[Scenario]) -> Future[list[RunSummary]]:
             nonlocal processes
             if all(is_compiled(sc) for sc in chunk):
-                return threads.submit(simulate_batch, chunk, nthread=1, cancel=cancel)
+                # Run by run, so that no thread idles at the end of another's chunk.
+                return _gathered([threads.submit(run_one, sc, cancel) for sc in chunk])
             if processes is None:
                 # fork starts a worker in milliseconds; the workers only run MuJoCo, numpy
                 # and the user's controller.
@@ -280,7 +288,7 @@ def local_runner(workers: int = 0) -> Runner:
 
         finished = False
         try:
-            yield from _bounded(chunks, submit, 2 * workers)
+            yield from _bounded(chunks, submit, 2 * workers + 1)
             finished = True
         finally:
             # On Ctrl-C: what finished was handed over; the runs in flight stop now.
@@ -294,6 +302,32 @@ def local_runner(workers: int = 0) -> Runner:
                         proc.terminate()
 
     return run
+
+
+def _gathered(runs: list[Future[RunSummary]]) -> Future[list[RunSummary]]:
+    """One future for a chunk's runs: their summaries in order, once all are done (the
+    first failure, if one failed)."""
+    chunk: Future[list[RunSummary]] = Future()
+    left = [len(runs)]
+    lock = threading.Lock()
+
+    def one_done(_: Future[RunSummary]) -> None:
+        with lock:
+            left[0] -= 1
+            if left[0]:
+                return
+        if any(f.cancelled() for f in runs):  # the sweep was stopped
+            chunk.cancel()
+            return
+        failed = next((f.exception() for f in runs if f.exception() is not None), None)
+        if failed is not None:
+            chunk.set_exception(failed)
+        else:
+            chunk.set_result([f.result() for f in runs])
+
+    for f in runs:
+        f.add_done_callback(one_done)
+    return chunk
 
 
 def _first_done(futures: Any) -> Any:
