@@ -1,7 +1,7 @@
 """Benchmarks, printed as ratios measured in one run (never as timed tests).
 
     python tools/bench.py [SCENARIO] [--repeat N]     single runs against bare mj_step
-    python tools/bench.py sweep [--runs 64 512 4096] [--duration S] [--repeat N]
+    python tools/bench.py sweep [--runs 64 512 4096] [--duration S] [--repeat N] [--one-plant]
     python tools/bench.py startup                      cold and warm start of the CLI
     python tools/bench.py memory [--runs 100000]       peak RSS of a long sweep
     python tools/bench.py map [--side 100]             one 10,000-run map, timed once
@@ -181,16 +181,17 @@ def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> tuple[dict
     return cases, closed
 
 
-def sweep_bench(sizes: list[int], duration: float, repeat: int) -> int:
+def sweep_bench(sizes: list[int], duration: float, repeat: int, plants: bool = True) -> int:
     from segway_mj import sweep as sweep_mod
     from segway_mj.batch import simulate_batch
 
     cores = os.cpu_count() or 1
-    print(f"sweeps of paper-fig2 over plant.m x plant.l ({duration:g} s at 1 kHz), {cores} cores")
+    keys = "plant.m x plant.l" if plants else "theta(0) x zeta(0), one plant"
+    print(f"sweeps of paper-fig2 over {keys} ({duration:g} s at 1 kHz), {cores} cores")
     print(f"{'runs':>6s} {'case':44s} {'steps/s':>10s} {'/ceiling':>9s} {'/sequential':>12s}")
     with tempfile.TemporaryDirectory() as tmp:
         for runs in sizes:
-            spec = sweep_mod.load(_sweep_file(Path(tmp), runs, duration))
+            spec = sweep_mod.load(_sweep_file(Path(tmp), runs, duration, plants=plants))
             scs = sweep_mod.scenarios(spec)
             steps = sum(sc.steps for sc in scs)
             out = Path(tmp) / f"bench-{runs}.parquet"
@@ -285,8 +286,9 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument("--runs", type=int, nargs="+", default=[64, 512, 4096])
         ap.add_argument("--duration", type=float, default=2.0)
         ap.add_argument("--repeat", type=int, default=3)
+        ap.add_argument("--one-plant", action="store_true", help="sweep theta(0) x zeta(0)")
         a = ap.parse_args(argv[1:])
-        return sweep_bench(a.runs, a.duration, a.repeat)
+        return sweep_bench(a.runs, a.duration, a.repeat, plants=not a.one_plant)
     if mode == "startup":
         return startup_bench()
     if mode == "memory":
