@@ -332,23 +332,39 @@ def callback_workspace(m: Any, d: Any) -> Any:
     return carray(as_ptr(address), (n,), dtype=np.float64)
 
 
+@njit(cache=True, nogil=True)
+def callback_begin(m: Any, d: Any) -> tuple[Any, int]:
+    """A control callback's first half: its workspace and whether the law is due (-1: the
+    run stopped or there is no workspace; the torque is then zeroed)."""
+    ws = callback_workspace(m, d)
+    if len(ws) == 0 or ws[STOP] != 0.0:
+        _zero_ctrl(m, d)
+        return ws, -1
+    due = begin_step(m, d, ws)
+    if due < 0:
+        _zero_ctrl(m, d)
+    return ws, due
+
+
+@njit(cache=True, nogil=True)
+def callback_end(m: Any, d: Any, ws: Any, due: int, u: float) -> None:
+    """Its second half: the torque checked, written and logged (zeroed if it stops)."""
+    if not end_step(m, d, ws, due, u):
+        _zero_ctrl(m, d)
+
+
 _CALLBACK = types.void(types.voidptr, types.voidptr)
 
 
 def _ppc_callback() -> Any:
     @cfunc(_CALLBACK, cache=True)
     def ppc_control_callback(m, d):
-        ws = callback_workspace(m, d)
-        if len(ws) == 0 or ws[STOP] != 0.0:
-            _zero_ctrl(m, d)
-            return
-        due = begin_step(m, d, ws)
-        u = math.nan
+        ws, due = callback_begin(m, d)
         if due == 1:
             t, s, mem, par, out = law_inputs(ws)
-            u = ppc_step(t, s, mem, par, out)
-        if due < 0 or not end_step(m, d, ws, due, u):
-            _zero_ctrl(m, d)
+            callback_end(m, d, ws, due, ppc_step(t, s, mem, par, out))
+        elif due == 0:
+            callback_end(m, d, ws, due, math.nan)
 
     return ppc_control_callback
 
@@ -356,17 +372,12 @@ def _ppc_callback() -> Any:
 def _lqr_callback() -> Any:
     @cfunc(_CALLBACK, cache=True)
     def lqr_control_callback(m, d):
-        ws = callback_workspace(m, d)
-        if len(ws) == 0 or ws[STOP] != 0.0:
-            _zero_ctrl(m, d)
-            return
-        due = begin_step(m, d, ws)
-        u = math.nan
+        ws, due = callback_begin(m, d)
         if due == 1:
             t, s, mem, par, out = law_inputs(ws)
-            u = lqr_step(t, s, mem, par, out)
-        if due < 0 or not end_step(m, d, ws, due, u):
-            _zero_ctrl(m, d)
+            callback_end(m, d, ws, due, lqr_step(t, s, mem, par, out))
+        elif due == 0:
+            callback_end(m, d, ws, due, math.nan)
 
     return lqr_control_callback
 
@@ -378,17 +389,12 @@ def _any_callback(law: Any) -> Any:
 
         @cfunc(_CALLBACK)
         def control_callback(m, d):
-            ws = callback_workspace(m, d)
-            if len(ws) == 0 or ws[STOP] != 0.0:
-                _zero_ctrl(m, d)
-                return
-            due = begin_step(m, d, ws)
-            u = math.nan
+            ws, due = callback_begin(m, d)
             if due == 1:
                 t, s, mem, par, out = law_inputs(ws)
-                u = law(t, s, mem, par, out)
-            if due < 0 or not end_step(m, d, ws, due, u):
-                _zero_ctrl(m, d)
+                callback_end(m, d, ws, due, law(t, s, mem, par, out))
+            elif due == 0:
+                callback_end(m, d, ws, due, math.nan)
 
     return control_callback
 
