@@ -24,8 +24,8 @@ class Controller(Protocol):
     """A balancing law: measurements in, wheel-motor torque out.
 
     The simulation calls ``reset`` once before a run and then ``__call__`` once per
-    control period (the torque is held in between). Arguments are floats for a single
-    run or equally shaped numpy arrays for a batch; the result has the same shape.
+    control period (the torque is held in between). Arguments are floats; the result is
+    the torque as a float (a one-element array or numpy number is accepted).
 
     Parameters of ``__call__``
     --------------------------

@@ -83,7 +83,7 @@ def lqr_step(t, s, mem, p, out):
 
 
 class LQR:
-    """τ = −K·(θ, θ', θw, θw'); floats or numpy arrays of a batch alike."""
+    """τ = −K·(θ, θ', θw, θw'); on floats (and on numpy arrays of a batch alike)."""
 
     def __init__(self, K: np.ndarray) -> None:
         """``K``: shape (4,), or (n, 4) for n runs at once, each with its own gain."""
