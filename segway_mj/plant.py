@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import math
+import threading
 from dataclasses import dataclass
 from functools import cache, lru_cache
 from pathlib import Path
@@ -29,7 +30,7 @@ def load_model(
     and the optional motor torque limit are edited in the spec before compiling.
     """
     p = params or PlantParams()
-    spec = mujoco.MjSpec.from_file(str(path))
+    spec = _parsed(path)
     spec.option.gravity = [0.0, 0.0, -p.g]
     if timestep is not None:
         spec.option.timestep = timestep
@@ -64,6 +65,21 @@ def load_model(
         motor.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
         motor.ctrlrange = [-p.tau_max, p.tau_max]
     return spec.compile()
+
+
+_PARSE_LOCK = threading.Lock()
+
+
+@cache
+def _template(path: Path) -> mujoco.MjSpec:
+    return mujoco.MjSpec.from_file(str(path))
+
+
+def _parsed(path: Path) -> mujoco.MjSpec:
+    """A fresh spec of the XML at ``path``: a copy of one parsed once (a sweep compiles a
+    model per plant; the copy costs a sixth of the parse)."""
+    with _PARSE_LOCK:
+        return _template(path).copy()
 
 
 @lru_cache(maxsize=32)  # a compiled model is about 1 MB
