@@ -10,6 +10,7 @@ import shutil
 import socket
 import subprocess
 import tempfile
+import threading
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -357,8 +358,9 @@ class RerunSink:
 
     def _drop(self, stream: _Stream, t: float, exc: BaseException) -> None:
         self._streams.remove(stream)
-        with contextlib.suppress(Exception):
-            stream.rec.disconnect()
+        # A sink that failed (its file's disk full) can block disconnect() for good: it is
+        # let go on a thread of its own, and the run does not wait for it.
+        threading.Thread(target=_let_go, args=(stream.rec,), daemon=True).start()
         if stream.partial is None:
             reason = str(exc).split(", uri: ")[0]  # Rerun repeats the URL named here
             self.warn(
@@ -522,6 +524,11 @@ class RerunSink:
         rec.set_time(TIMELINE, duration=float(t[-1]))
         pts = np.column_stack([x, np.zeros(len(x)), np.full(len(x), 0.002)])
         rec.log("world/path", rr.LineStrips3D([pts], colors=[[240, 160, 40]], radii=[0.01]))
+
+
+def _let_go(rec: Any) -> None:
+    with contextlib.suppress(Exception):
+        rec.disconnect()
 
 
 class _Trace:
