@@ -358,9 +358,11 @@ class RerunSink:
 
     def _drop(self, stream: _Stream, t: float, exc: BaseException) -> None:
         self._streams.remove(stream)
-        # A sink that failed (its file's disk full) can block disconnect() for good: it is
-        # let go on a thread of its own, and the run does not wait for it.
+        # A sink that failed (its file's disk full) can block disconnect() for good, and
+        # Rerun's exit handler with it: it is let go on a thread of its own, and the exit
+        # handler is dropped (the other streams are finished explicitly in close()).
         threading.Thread(target=_let_go, args=(stream.rec,), daemon=True).start()
+        rr.unregister_shutdown()
         if stream.partial is None:
             reason = str(exc).split(", uri: ")[0]  # Rerun repeats the URL named here
             self.warn(

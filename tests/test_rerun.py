@@ -528,8 +528,9 @@ def test_an_rrd_that_cannot_be_written_is_refused_before_any_work(
 @pytest.mark.xfail(
     raises=subprocess.TimeoutExpired,
     strict=False,
-    reason="known: with the CPU busy, Rerun's file sink can wedge the process after its disk "
-    "filled (about one run in five under load); the run's MCAP is finished by then",
+    reason="watched: with the CPU busy, Rerun's file sink used to wedge the process after its "
+    "disk filled (its disconnect() and its exit handler); both are now let go, and a timeout "
+    "here would mean a wedge remains",
 )
 def test_a_disk_that_fills_during_the_run_costs_the_recording_only(tmp_path: Path) -> None:
     with mounted_tmpfs(tmp_path / "small", "1m") as small:
