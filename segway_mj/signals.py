@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import _thread
 import contextlib
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -38,6 +40,49 @@ def _handler(signum: int, frame: Any) -> None:
     raise Interrupted(signum)
 
 
+def _unraisable(unraisable: Any) -> None:
+    # Python cannot raise out of a garbage-collector or weakref callback, a ``__del__`` or
+    # a finalizer: a stop signal whose handler ran there would be printed as "Exception
+    # ignored" and dropped, and the command would go on as if nothing came. Deliver it
+    # again instead, so that it is raised in the code the callback interrupted.
+    exc = unraisable.exc_value
+    if isinstance(exc, Interrupted):
+        signal.signal(exc.signum, _again)
+        _redeliver(exc.signum)
+        return
+    _hooks[0](unraisable)
+
+
+def _redeliver(signum: int) -> None:
+    # From a new thread, which runs once this one lets go of the GIL (past the hook, as a
+    # rule): a handler run in this thread now would run inside the hook, where an
+    # exception is dropped again. A low-level thread: ``threading``'s waits for its start,
+    # and the signal would be handled inside that wait, still in the hook.
+    _thread.start_new_thread(_thread.interrupt_main, (signal.Signals(signum),))
+
+
+def _in_hook(frame: Any) -> bool:
+    while frame is not None:
+        if frame.f_code is _unraisable.__code__:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _again(signum: int, frame: Any) -> None:
+    if _in_hook(frame):
+        _redeliver(signum)
+        return
+    signal.signal(signum, signal.SIG_IGN)
+    if _held:
+        _pending.append(signum)
+        return
+    raise Interrupted(signum)
+
+
+_hooks: list[Any] = []  # the unraisable hook that ours replaced
+
+
 def install() -> dict[int, Any]:
     """Route every stop signal to one handler that raises :class:`Interrupted`.
 
@@ -53,12 +98,17 @@ def install() -> dict[int, Any]:
     for sig in STOP_SIGNALS:
         if signal.getsignal(sig) is not signal.SIG_IGN:
             previous[sig] = signal.signal(sig, _handler)
+    if sys.unraisablehook is not _unraisable:
+        _hooks[:] = [sys.unraisablehook]
+        sys.unraisablehook = _unraisable
     return previous
 
 
 def restore(previous: dict[int, Any]) -> None:
     for sig, handler in previous.items():
         signal.signal(sig, handler)
+    if _hooks and sys.unraisablehook is _unraisable:
+        sys.unraisablehook = _hooks.pop()
 
 
 @contextlib.contextmanager

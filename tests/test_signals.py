@@ -82,13 +82,15 @@ def test_timeout_minus_s_term(tmp_path: Path) -> None:
         pytest.skip("coreutils' timeout is not installed")
     log = tmp_path / "run.mcap"
     proc = subprocess.Popen(
-        [exe, "--preserve-status", "-s", "TERM", "6", *RUN, "--mcap", str(log)],
+        [exe, "--preserve-status", "-s", "TERM", "15", *RUN, "--mcap", str(log)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
     )
-    wait_until_running(proc, log)  # timeout fires 6 s after the start, well into the run
+    wait_until_running(
+        proc, log
+    )  # timeout fires 15 s after the start, well into the run (a loaded machine starts slowly)
     assert_interrupted(proc, log, signal.SIGTERM)
 
 
@@ -109,3 +111,55 @@ def test_nohup_keeps_sighup_ignored(tmp_path: Path) -> None:
     assert proc.returncode == 1, err  # 4 s are too short to settle: [expect] missed, no signal
     cols, meta = read_log(log)
     assert meta["run"]["status"] == "completed" and len(cols["t"]) == 4000
+
+
+GC_CALLBACK = """
+import gc, sys, time, weakref
+from segway_mj import signals
+
+signals.install()
+
+
+class Node:
+    pass
+
+
+def slow_callback(_ref):
+    print("in-callback", flush=True)
+    time.sleep(30)  # the signal comes now, inside the collector's callback
+
+
+try:
+    a, b = Node(), Node()
+    a.other, b.other = b, a  # a cycle: only the collector frees it
+    keep = weakref.ref(a, slow_callback)
+    del a, b
+    gc.collect()
+    for _ in range(500):  # the work goes on after the collection
+        time.sleep(0.01)
+    print("went on", flush=True)
+    sys.exit(0)
+except signals.Interrupted as exc:
+    print("interrupted", flush=True)
+    sys.exit(signals.exit_code(exc)[0])
+"""
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_inside_a_garbage_collector_callback_still_stops(signum: int) -> None:
+    # Python drops an exception raised in a weakref callback ("Exception ignored"): the
+    # stop must be delivered again and raised where the collector was running.
+    proc = subprocess.Popen(
+        [sys.executable, "-c", GC_CALLBACK],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "in-callback"
+    os.kill(proc.pid, signum)
+    out, err = proc.communicate(timeout=20)
+    assert "Exception ignored" not in err, err
+    assert out.split() == ["interrupted"], (out, err)
+    assert proc.returncode == 128 + signum
