@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import math
 import os
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -232,6 +233,11 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="processes (default 0: one per core; 1: in this process)",
     )
+    league.add_argument(
+        "--cluster",
+        metavar="tcp://HOST:PORT",
+        help="send the runs to a Dask distributed scheduler (the optional tables stay local)",
+    )
 
     analyze = sub.add_parser(
         "analyze",
@@ -269,6 +275,11 @@ def _build_parser() -> argparse.ArgumentParser:
         "tuned-CONTROLLER.toml)",
     )
     tune.add_argument("--workers", type=int, default=0, metavar="N", help="default: one per core")
+    tune.add_argument(
+        "--cluster",
+        metavar="tcp://HOST:PORT",
+        help="run each trial's runs on a Dask distributed scheduler (trials stay in order)",
+    )
 
     check = sub.add_parser(
         "check",
@@ -698,6 +709,10 @@ def _league(args: argparse.Namespace) -> int:
 
     if args.workers < 0:
         raise ScenarioError("--workers", str(args.workers), "must be >= 0")
+    if args.cluster is not None:
+        from segway_mj.studies import sweep as sweep_mod
+
+        sweep_mod.check_cluster_address(args.cluster)
     suite = league_mod.load_suite(args.suite)
     entrants = league_mod.parse_entrants(args.controllers)
     jobs = league_mod.jobs(suite, entrants)  # every run validated before anything is written
@@ -710,13 +725,15 @@ def _league(args: argparse.Namespace) -> int:
             if flag != "--markdown":
                 _need_matplotlib(flag, str(path))
     bar = Progress(len(jobs))
-    rows, interrupted = league_mod.run_league(
-        jobs,
-        workers=args.workers,
-        output=output,
-        suite=suite,
-        on_row=lambda done, total: bar.show(done),
-    )
+    with _cluster(args.cluster) as client:
+        rows, interrupted = league_mod.run_league(
+            jobs,
+            workers=args.workers,
+            output=output,
+            suite=suite,
+            on_row=lambda done, total: bar.show(done),
+            client=client,
+        )
     table = league_mod.markdown(suite, rows)
     if not interrupted:
         table += _robustness(args, entrants)
@@ -765,6 +782,21 @@ def _robustness(args: argparse.Namespace, entrants: list[Any]) -> str:
     return text
 
 
+@contextlib.contextmanager
+def _cluster(address: str | None) -> Iterator[Any]:
+    """A Dask client of the scheduler at ``address`` (None: no cluster), closed after."""
+    if address is None:
+        yield None
+        return
+    from segway_mj.studies import sweep as sweep_mod
+
+    client = sweep_mod.connect(address)
+    try:
+        yield client
+    finally:
+        client.close()
+
+
 def _storage(url: str) -> str:
     """A storage URL the study can open; an SQLite file must be a regular file or absent."""
     if url.startswith("sqlite:///"):
@@ -780,6 +812,7 @@ def _storage(url: str) -> str:
 
 def _tune(args: argparse.Namespace) -> int:
     from segway_mj.studies import league as league_mod
+    from segway_mj.studies import sweep as sweep_mod
     from segway_mj.studies import tune as tune_mod
 
     tune_mod.check_controller(args.controller)
@@ -787,10 +820,17 @@ def _tune(args: argparse.Namespace) -> int:
         raise ScenarioError("--trials", str(args.trials), "must be >= 1")
     if args.workers < 0:
         raise ScenarioError("--workers", str(args.workers), "must be >= 0")
+    if args.cluster is not None:
+        sweep_mod.check_cluster_address(args.cluster)
     suite = league_mod.load_suite(args.suite)
     output = args.output or Path(f"tuned-{args.controller}.toml")
     _check_writable(output, "-o")
-    storage = _storage(args.storage)
+    with _cluster(args.cluster) as client:  # reached before the study's database is made
+        return _tuned(args, suite, output, _storage(args.storage), client)
+
+
+def _tuned(args: argparse.Namespace, suite: Any, output: Path, storage: str, client: Any) -> int:
+    from segway_mj.studies import tune as tune_mod
 
     def progress(number: int, value: float, best: float) -> None:
         shown = "infeasible (left rho1)" if value == tune_mod.INFEASIBLE else f"{value:.3f}"
@@ -806,6 +846,7 @@ def _tune(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         on_trial=progress,
+        client=client,
     )
     tune_mod.write_overlay(output, args.controller, outcome, suite)
     print(

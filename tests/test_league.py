@@ -160,6 +160,8 @@ def test_a_stopped_league_resumes_without_losing_or_repeating_a_run(tmp_path):
         (["--controllers", "ppc,warp"], "--controllers: warp: not a built-in law"),
         (["--controllers", "ppc,ppc"], "a controller is listed twice"),
         (["--workers", "-1"], "--workers: -1: must be >= 0"),
+        (["--cluster", "tcp://127.0.0.1:9"], "--cluster: tcp://127.0.0.1:9: cannot reach"),
+        (["--cluster", "udp://h:1"], "--cluster: udp://h:1: expected a Dask scheduler"),
     ],
 )
 def test_bad_league_input_is_one_line_and_exit_2(args, needle, tmp_path, capsys):

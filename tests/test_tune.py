@@ -117,9 +117,44 @@ def test_a_stopped_study_resumes_and_keeps_every_finished_trial(small_suite, tmp
         (["tune", "pid", "--trials", "0"], "--trials: 0: must be >= 1"),
         (["tune", "pid", "--trials", "3", "--storage", "nosuch://x"], "--storage: nosuch://x"),
         (["tune", "pid", "--trials", "3", "--storage", "sqlite:////dev/null"], "--storage"),
+        (["tune", "pid", "--trials", "3", "--cluster", "nowhere"], "--cluster: nowhere: expected"),
+        (["tune", "pid", "--trials", "3", "--cluster", "tcp://127.0.0.1:9"], "cannot reach"),
     ],
 )
-def test_bad_tune_input_is_one_line_and_exit_2(args, needle, capsys):
+def test_bad_tune_input_is_one_line_and_exit_2(args, needle, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     assert main(args) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and needle in err, err
+    assert not list(tmp_path.iterdir())  # no study database, no overlay
+
+
+def test_league_and_tune_on_a_dask_cluster_give_the_local_results(small_suite, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    suite = league.load_suite(small_suite)
+    jobs = league.jobs(suite, league.parse_entrants("pid,lqr"))
+    local, _ = league.run_league(jobs, workers=1)
+    tune_args = ["tune", "pid", "--suite", str(small_suite), "--trials", "3", "--seed", "1"]
+    here = tmp_path / "here.toml"
+    assert main([*tune_args, "--storage", f"sqlite:///{tmp_path / 'a.db'}", "-o", str(here)]) == 0
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None, processes=True
+    ) as cluster:
+        address = cluster.scheduler_address
+        out = tmp_path / "league.parquet"
+        args = ["league", "--suite", str(small_suite), "--controllers", "pid,lqr"]
+        assert main([*args, "--cluster", address, "-o", str(out)]) == 0
+        there = tmp_path / "there.toml"
+        db = f"sqlite:///{tmp_path / 'b.db'}"
+        assert main([*tune_args, "--storage", db, "-o", str(there), "--cluster", address]) == 0
+    import pyarrow.parquet as pq
+
+    remote = pq.read_table(out).to_pylist()
+    assert len(remote) == len(local) == 4
+    for a, b in zip(remote, local, strict=True):
+        assert a.keys() == b.keys()
+        for k in a:  # the same runs, computed elsewhere: the same figures
+            assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), k
+    # A seeded study proposes the same gains in the same order wherever its runs ran.
+    strip = lambda p: [ln for ln in p.read_text().splitlines() if "study" not in ln]  # noqa: E731
+    assert strip(there) == strip(here)

@@ -349,11 +349,12 @@ def run_league(
     output: Path | None = None,
     suite: Suite | None = None,
     on_row: Callable[[int, int], None] | None = None,
+    client: Any = None,
 ) -> tuple[list[dict[str, Any]], bool]:
     """Run what ``output`` does not hold yet, ``workers`` processes at once (0: one per
-    core); every finished row is written at once beside ``output`` and merged into it in
-    every exit path (Ctrl-C, SIGTERM: then the next run resumes). Returns (rows,
-    interrupted)."""
+    core), or as tasks of a Dask ``client``'s cluster; every finished row is written at
+    once beside ``output`` and merged into it in every exit path (Ctrl-C, SIGTERM: then
+    the next run resumes). Returns (rows, interrupted)."""
     done: set[tuple[str, str, str]] = set()
     if output is not None:
         done = {(r["controller"], r["scenario"], r["run_id"]) for r in stored_rows(output)}
@@ -362,7 +363,12 @@ def run_league(
     interrupted = False
     finished = len(all_jobs) - len(todo)
     try:
-        for index, row in enumerate(_execute(todo, workers or os.cpu_count() or 1), 1):
+        rows_done = (
+            _on_cluster(todo, client)
+            if client is not None
+            else _execute(todo, workers or os.cpu_count() or 1)
+        )
+        for index, row in enumerate(rows_done, 1):
             rows.append(row)
             if output is not None:
                 _write_part(output, index, [row])
@@ -418,6 +424,29 @@ def _execute(todo: Sequence[Job], workers: int) -> Iterator[dict[str, Any]]:
         if not finished:
             for proc in procs:
                 proc.terminate()
+
+
+def _on_cluster(todo: Sequence[Job], client: Any) -> Iterator[dict[str, Any]]:
+    """Rows as they finish, each run a task on the cluster (two per worker thread in
+    flight); the rest is cancelled when the league stops."""
+    from dask.distributed import wait as dask_wait
+
+    inflight = 2 * max(1, sum(client.nthreads().values()))
+    queue = iter(todo)
+    pending: set[Any] = set()
+    try:
+        while True:
+            while len(pending) < inflight and (job := next(queue, None)) is not None:
+                pending.add(client.submit(run_job, job, pure=False))
+            if not pending:
+                return
+            done = dask_wait(list(pending), return_when="FIRST_COMPLETED").done
+            for future in done:
+                pending.discard(future)
+                yield future.result()
+    finally:
+        if pending:
+            client.cancel(list(pending))
 
 
 def plot(rows: Sequence[dict[str, Any]], path: Path, title: str) -> None:

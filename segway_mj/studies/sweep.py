@@ -409,20 +409,25 @@ def check_cluster_address(address: str) -> str:
     return address
 
 
-def cluster_runner(address: str, timeout: float = 10.0) -> tuple[Runner, Any]:
-    """Chunks of runs as tasks on a Dask distributed scheduler at ``address``."""
+def connect(address: str, timeout: float = 10.0) -> Any:
+    """A Dask ``Client`` of the scheduler at ``address``; else the error naming ``--cluster``."""
     check_cluster_address(address)
     try:
         from dask.distributed import Client
-        from dask.distributed import wait as dask_wait
     except ImportError:
         raise ScenarioError(
             "--cluster", address, "needs dask: pip install -e '.[cluster]'"
         ) from None
     try:
-        client = Client(address, timeout=f"{timeout}s")
+        return Client(address, timeout=f"{timeout}s")
     except (OSError, TimeoutError, ValueError) as exc:  # ValueError: an address Dask refuses
         raise ScenarioError("--cluster", address, f"cannot reach the scheduler ({exc})") from None
+
+
+def cluster_runner(address: str, timeout: float = 10.0) -> tuple[Runner, Any]:
+    """Chunks of runs as tasks on a Dask distributed scheduler at ``address``."""
+    client = connect(address, timeout)
+    from dask.distributed import wait as dask_wait
 
     def run(chunks: Chunks, progressed: Progressed) -> Iterator[tuple[int, list[RunSummary]]]:
         inflight = 2 * max(1, sum(client.nthreads().values()))

@@ -45,11 +45,14 @@ def _entrant(name: str, params: dict[str, Any], label: str) -> league.Entrant:
     return league.Entrant(label, name, sets)
 
 
-def evaluate(name: str, params: dict[str, Any], suite: league.Suite, workers: int) -> float:
-    """The league score of ``name`` with ``params`` on ``suite``; :data:`INFEASIBLE` if any
+def evaluate(
+    name: str, params: dict[str, Any], suite: league.Suite, workers: int, client: Any = None
+) -> float:
+    """The league score of ``name`` with ``params`` on ``suite`` (its runs on this
+    machine's ``workers``, or on a Dask ``client``'s cluster); :data:`INFEASIBLE` if any
     run leaves the ρ1 envelope."""
     jobs = league.jobs(suite, [_entrant(name, params, name)])
-    rows, interrupted = league.run_league(jobs, workers=workers)
+    rows, interrupted = league.run_league(jobs, workers=workers, client=client)
     if interrupted:  # the league kept what finished; the study stops as the signal asks
         signum = signals.received()
         raise signals.Interrupted(signum) if signum is not None else KeyboardInterrupt
@@ -94,9 +97,14 @@ def run(
     seed: int = 0,
     workers: int = 0,
     on_trial: Callable[[int, float, float], None] | None = None,
+    client: Any = None,
 ) -> Outcome:
     """Run the study up to ``trials`` finished trials (a resumed study runs only the rest).
-    The first trial of a new study is the law's defaults, so the best is never worse."""
+    The first trial of a new study is the law's defaults, so the best is never worse.
+
+    With a Dask ``client`` each trial's runs are the cluster's tasks; the trials stay one
+    after the other, as on one machine, so a seeded study is the same wherever it ran (the
+    sampler sees every result before it proposes the next gains)."""
     import optuna
 
     check_controller(name)
@@ -117,7 +125,7 @@ def run(
 
     def objective(trial: Any) -> float:
         params = _suggest(trial, name)
-        score = evaluate(name, params, suite, workers)
+        score = evaluate(name, params, suite, workers, client)
         trial.set_user_attr("feasible", score != INFEASIBLE)
         return score
 
