@@ -627,7 +627,7 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
     expect = Expect(inside_rho1=inside, **evals)
     motor = _parse_motor(rd, raw.get("motor"), plant)
     sensing = _parse_sensing(rd, raw, timestep)
-    world = _parse_world(rd, raw, model, duration)
+    world = _parse_world(rd, raw, model, duration, plant)
     if world.is3d:
         _only_planar(rd, raw, motor, sensing)
 
@@ -970,7 +970,9 @@ def _parse_heading(rd: _Reader, raw: Any, duration: float) -> wo.Heading | None:
         raise _world_error(rd, "world.heading.", {**_HEADING, **_TURN}, exc) from None
 
 
-def _parse_world(rd: _Reader, raw: dict[str, Any], model: str, duration: float) -> World:
+def _parse_world(
+    rd: _Reader, raw: dict[str, Any], model: str, duration: float, plant: PlantParams
+) -> World:
     """``plant.model`` and the ``[world]`` table (the 3D model's only)."""
     if model != "3d":
         if "world" in raw:
@@ -1016,6 +1018,16 @@ def _parse_world(rd: _Reader, raw: dict[str, Any], model: str, duration: float) 
     except ParameterError as exc:  # the rules across tables (friction, change order)
         key = "world.rider_change" if exc.key.startswith("rider_change") else f"world.{exc.key}"
         raise rd.fail(key, exc.rule) from None
+    try:
+        wo.check_payload(options, plant)  # against the Segway of this plant
+    except ParameterError as exc:
+        # Named by the first of the keys that place the box that the file gives (the
+        # table's line if it gives none).
+        table = w.get("payload") or {}
+        given = [k for k in ("x_m", "half_size_m", "drop_height_m") if k in table]
+        key = f"world.payload.{(given or ['x_m'])[0]}"
+        line = rd._line_of(key) or rd._line_of("world.payload.mass_kg")
+        raise ScenarioError(rd.source, key, exc.rule, line) from None
     return World(
         model=model, options=options, heading=_parse_heading(rd, w.get("heading"), duration)
     )

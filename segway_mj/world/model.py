@@ -13,7 +13,7 @@ from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
 from segway_mj.plant import _parsed
 from segway_mj.resources import resource_dir
-from segway_mj.world.options import Bumps, WorldOptions
+from segway_mj.world.options import Bumps, WorldOptions, refuse_overlapping_payload
 
 MODEL3D_PATH = resource_dir("models") / "segway3d.xml"
 
@@ -106,7 +106,9 @@ def load_model3d(
     _apply_losses(spec, w, p)
     _add_touch(spec, p.r)
     spec.delete(spec.key("upright"))  # its qpos would not match a payload's extra joint
-    return spec.compile()
+    m = spec.compile()
+    refuse_overlapping_payload(m, w)
+    return m
 
 
 def _apply_plant(spec: mujoco.MjSpec, p: PlantParams) -> None:

@@ -5,8 +5,12 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 from segway_mj.errors import ParameterError
+
+if TYPE_CHECKING:
+    from segway_mj.dynamics import PlantParams
 
 MAX_SLOPE = math.radians(45.0)  # steeper, no tyre holds a Segway: a typo, not a study
 
@@ -227,6 +231,61 @@ class Payload:
         _finite("payload.x", self.x)
         _non_negative("payload.drop_height", self.drop_height)
         _non_negative("payload.drop_time", self.drop_time)
+
+
+SEGWAY_BODIES = ("chassis", "rider", "wheel_left", "wheel_right")
+OVERLAP_TOLERANCE = 1e-6  # m: a box resting on the platform touches it, it does not overlap
+
+
+def refuse_overlapping_payload(m: Any, world: WorldOptions) -> None:
+    """Raise ``ParameterError("payload", ...)`` if the payload of the compiled model ``m``
+    intersects the Segway (chassis, rider, wheels) where it is held, with the Segway
+    upright at rest and the rider leaning as scripted for the drop time.
+
+    Geom against geom by MuJoCo's own signed distance (``mj_geomDistance``): a box dropped
+    into the rider's legs starts inside them, and the contact solver throws both apart.
+    """
+    import mujoco
+
+    pl = world.payload
+    if pl is None:
+        return
+    d = mujoco.MjData(m)
+    if world.lean is not None:
+        hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "rider_lean")
+        d.qpos[m.jnt_qposadr[hinge]] = world.lean.angle(pl.drop_time)
+    mujoco.mj_kinematics(m, d)
+    box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "payload")
+    bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in SEGWAY_BODIES}
+    worst, name = 0.0, ""
+    for g in range(m.ngeom):
+        if int(m.geom_bodyid[g]) not in bodies or not (m.geom_contype[g] or m.geom_conaffinity[g]):
+            continue  # a drawn-only geom (the spoke) touches nothing
+        distance = mujoco.mj_geomDistance(m, d, box, g, 0.01, None)
+        if distance < worst:
+            worst, name = distance, mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+    if worst < -OVERLAP_TOLERANCE:
+        raise ParameterError(
+            "payload",
+            f"must be clear of the rider, the chassis and the wheels where it is held: its "
+            f"box (x = {pl.x:g} m, half size {pl.half_size:g} m, {pl.drop_height:g} m above "
+            f"the platform) overlaps {name} by {-worst * 1000:.0f} mm",
+        )
+
+
+def check_payload(world: WorldOptions, params: PlantParams | None = None) -> None:
+    """:func:`refuse_overlapping_payload` for ``world`` on a plant of ``params``, before
+    any run (the scenario parser calls it). Other rules of the plant are left to the run
+    that builds it."""
+    if world.payload is None:
+        return
+    from segway_mj.world.model import load_model3d
+
+    try:
+        load_model3d(params, world)  # refuses an overlapping payload itself
+    except ParameterError as exc:
+        if exc.key == "payload":
+            raise
 
 
 @dataclass(frozen=True)
