@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from functools import cache
 from importlib import metadata as importlib_metadata
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -25,6 +25,9 @@ from segway_mj.plant import Part
 from segway_mj.scenario import Scenario
 from segway_mj.signals import STOP_SIGNALS, held
 from segway_mj.sim import STATE_FIELDS, STATE_UNITS, Event
+
+if TYPE_CHECKING:
+    from segway_mj.world.draw import Drawing
 
 STATE_TOPIC = "/segway/state"
 TF_TOPIC = "/tf"
@@ -147,19 +150,100 @@ def scene_update(parts: Sequence[Part]) -> bytes:
     for body in ("chassis", "wheel"):
         entity = update.entities.add(id=body, frame_id=body, frame_locked=True)
         for part in (p for p in parts if p.body == body):
-            shape = (entity.cubes if part.kind == "box" else entity.cylinders).add()
-            shape.pose.position.x, shape.pose.position.y, shape.pose.position.z = part.pos
-            w, x, y, z = part.quat
-            q = shape.pose.orientation
-            q.x, q.y, q.z, q.w = x, y, z, w
-            if part.kind == "box":
-                shape.size.x, shape.size.y, shape.size.z = (2 * s for s in part.size)
-            else:  # Foxglove's cylinder: diameter in x and y, height in z
-                shape.size.x = shape.size.y = 2 * part.size[0]
-                shape.size.z = 2 * part.size[1]
-                shape.bottom_scale = shape.top_scale = 1.0
-            shape.color.r, shape.color.g, shape.color.b, shape.color.a = part.rgba
+            _add_shape(entity, part)
     return update.SerializeToString()
+
+
+def _set_pose(pose: Any, pos: Sequence[float], wxyz: Sequence[float]) -> None:
+    pose.position.x, pose.position.y, pose.position.z = pos
+    w, x, y, z = wxyz
+    q = pose.orientation
+    q.x, q.y, q.z, q.w = x, y, z, w
+
+
+def _set_color(color: Any, rgba: Sequence[float]) -> None:
+    color.r, color.g, color.b, color.a = rgba
+
+
+def _add_shape(entity: Any, part: Part) -> None:
+    """``part`` (MuJoCo's sizes: half extents, radius and half length) as Foxglove
+    primitives (full sizes); a capsule is a cylinder with a sphere at each end."""
+    if part.kind == "box":
+        shape = entity.cubes.add()
+        _set_pose(shape.pose, part.pos, part.quat)
+        shape.size.x, shape.size.y, shape.size.z = (2 * s for s in part.size)
+    elif part.kind == "sphere":
+        shape = entity.spheres.add()
+        _set_pose(shape.pose, part.pos, part.quat)
+        shape.size.x = shape.size.y = shape.size.z = 2 * part.size[0]
+    else:  # Foxglove's cylinder: diameter in x and y, height in z
+        shape = entity.cylinders.add()
+        _set_pose(shape.pose, part.pos, part.quat)
+        shape.size.x = shape.size.y = 2 * part.size[0]
+        shape.size.z = 2 * part.size[1]
+        shape.bottom_scale = shape.top_scale = 1.0
+    _set_color(shape.color, part.rgba)
+    if part.kind == "capsule":
+        w, x, y, z = part.quat
+        axis = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+        for end in (-1.0, 1.0):
+            cap = entity.spheres.add()
+            centre = np.asarray(part.pos) + end * part.size[1] * axis
+            _set_pose(cap.pose, centre.tolist(), part.quat)
+            cap.size.x = cap.size.y = cap.size.z = 2 * part.size[0]
+            _set_color(cap.color, part.rgba)
+
+
+_FLOOR = Part("floor", "world", "box", (0.0, 0.0, -0.005), (1.0, 0.0, 0.0, 0.0),
+              (50.0, 50.0, 0.005), (0.35, 0.4, 0.45, 1.0))  # fmt: skip
+_NO_TURN = (1.0, 0.0, 0.0, 0.0)
+
+
+def scene_update3d(drawing: Drawing, *, held: bool) -> bytes:
+    """The 3D model's ``foxglove.SceneUpdate``: each body's shapes locked to its frame
+    (``chassis``, ``rider``, ``wheel_left``, ``wheel_right``), then the world's: the floor,
+    the terrain (patches, steps, the slope's first metres, the bumps as a triangle list)
+    and, if ``held``, the payload where it waits for its drop."""
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+    from segway_mj.world.draw import BODIES
+
+    update = SceneUpdate()
+    for body in BODIES:
+        entity = update.entities.add(id=body, frame_id=body, frame_locked=True)
+        for part in (p for p in drawing.parts if p.body == body):
+            _add_shape(entity, part)
+    _add_shape(update.entities.add(id="floor", frame_id="world"), _FLOOR)
+    ground = drawing.terrain
+    for name, centre, half, quat, rgba in ground.boxes:
+        box = Part(name, "world", "box", centre, quat, half, rgba)  # type: ignore[arg-type]
+        _add_shape(update.entities.add(id=f"terrain/{name}", frame_id="world"), box)
+    if len(ground.triangles):
+        mesh = update.entities.add(id="terrain/bumps", frame_id="world").triangles.add()
+        _set_pose(mesh.pose, (0.0, 0.0, 0.0), _NO_TURN)
+        for x, y, z in ground.vertices.tolist():
+            mesh.points.add(x=x, y=y, z=z)
+        mesh.indices.extend(ground.triangles.ravel().tolist())
+        _set_color(mesh.color, (0.45, 0.4, 0.3, 1.0))
+    if held and drawing.payload is not None:
+        _add_shape(update.entities.add(id="payload", frame_id="world"), drawing.payload)
+    return update.SerializeToString()
+
+
+class _PlanarFrames:
+    """The planar model's /tf: world→chassis (along x, pitched) and chassis→wheel."""
+
+    def __init__(self, r: float, every: int, period: float) -> None:
+        self.r, self.every, self.period = r, every, period
+
+    def transforms(self, block: dict[str, np.ndarray]) -> list[tuple[int, tuple[bytes, ...]]]:
+        return [
+            (ns, (body, wheel))
+            for ns, body, wheel in _frame_transforms(block, self.r, self.every, self.period)
+        ]
+
+    def scenes(self, block: dict[str, np.ndarray]) -> list[tuple[int, bytes]]:
+        return []
 
 
 def _frame_transforms(
@@ -177,9 +261,7 @@ def _frame_transforms(
     # The wheel turns about the chassis origin (the axle): a zero translation, sent
     # explicitly, since a reader fills a missing one with nulls (Rerun's fails to verify).
     wheel.translation.SetInParent()
-    # Every ``every``-th control step of the whole run, whatever the block boundaries.
-    step = np.round(block["t"] / period).astype(np.int64)
-    pick = step % every == 0
+    pick = _ticks(block["t"], every, period)
     times = np.round(block["t"][pick] * NS).astype(np.int64).tolist()
     x = block["x"][pick].tolist()
     theta = block["theta"][pick].tolist()
@@ -193,6 +275,173 @@ def _frame_transforms(
         wheel.rotation.y, wheel.rotation.w = math.sin(ph / 2), math.cos(ph / 2)
         out.append((ns, body.SerializeToString(), wheel.SerializeToString()))
     return out
+
+
+def _ticks(t: np.ndarray, every: int, period: float) -> np.ndarray:
+    """Every ``every``-th control step of the whole run, whatever the block boundaries."""
+    return np.round(t / period).astype(np.int64) % every == 0
+
+
+PUSH_SCALE = 500.0  # N per metre of a push's arrow (Rerun's too)
+
+
+class _WorldFrames:
+    """The 3D model's /tf and its moving scene: world→chassis (the axle's position and the
+    yaw-pitch-roll quaternion), chassis→wheel_left/wheel_right (at the wheel's centre,
+    turned by the wheels' mean angle: the log has no other), chassis→rider (at the lean
+    hinge, turned by the lean); an arrow per push while it acts, where it acts; the payload,
+    from its drop on, where it lands (the log has no pose of it: on the platform if it is
+    over it when dropped, else on the ground below)."""
+
+    def __init__(self, drawing: Drawing, scenario: Scenario, every: int, period: float) -> None:
+        self.frames, self.every, self.period = drawing.frames, every, period
+        opts = scenario.world.options
+        self.pushes = [(p.t_start, p.t_end, np.asarray(p.force, float), p.lateral, p.height)
+                       for p in opts.pushes]  # fmt: skip
+        self._pushing = [False] * len(self.pushes)
+        self._pushed = [False] * len(self.pushes)
+        self.payload = drawing.payload
+        self.drop_time = opts.payload.drop_time if opts.payload is not None else math.inf
+        self._dropped = self.payload is None
+        self.platform = (*drawing.platform, drawing.frames["rider"][2])
+        if self.payload is not None:
+            x, y, _ = self.payload.pos
+            self.floor = opts.ground_height(x, y) + self.payload.size[2]
+
+    def transforms(self, block: dict[str, np.ndarray]) -> list[tuple[int, tuple[bytes, ...]]]:
+        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+
+        pick = _ticks(block["t"], self.every, self.period)
+        times = np.round(block["t"][pick] * NS).astype(np.int64).tolist()
+        pos = np.column_stack([block[k][pick] for k in ("pos_x", "pos_y", "pos_z")]).tolist()
+        quat = chassis_xyzw(block, pick).tolist()
+        phi = (block["wheel_angle"][pick] - block["theta"][pick]).tolist()
+        lean = block["lean"][pick].tolist()
+        msgs = {
+            child: FrameTransform(
+                parent_frame_id="world" if child == "chassis" else "chassis", child_frame_id=child
+            )
+            for child in self.frames
+        }
+        for child, msg in msgs.items():
+            if child != "chassis":
+                msg.translation.x, msg.translation.y, msg.translation.z = self.frames[child]
+        out = []
+        for ns, p, q, ph, le in zip(times, pos, quat, phi, lean, strict=True):
+            seconds, nanos = divmod(ns, NS)
+            for child, msg in msgs.items():
+                msg.timestamp.seconds, msg.timestamp.nanos = seconds, nanos
+                r = msg.rotation
+                if child == "chassis":
+                    msg.translation.x, msg.translation.y, msg.translation.z = p
+                    r.x, r.y, r.z, r.w = q
+                else:  # a wheel about the axle, the rider about the hinge: both about y
+                    angle = le if child == "rider" else ph
+                    r.y, r.w = math.sin(angle / 2), math.cos(angle / 2)
+            out.append((ns, tuple(msg.SerializeToString() for msg in msgs.values())))
+        return out
+
+    def scenes(self, block: dict[str, np.ndarray]) -> list[tuple[int, bytes]]:
+        out = [*self._push_arrows(block), *self._drop(block)]
+        return sorted(out, key=lambda item: item[0])
+
+    def _push_arrows(self, block: dict[str, np.ndarray]) -> list[tuple[int, bytes]]:
+        """An arrow per push (1 m per :data:`PUSH_SCALE` N, its tip at the point where the
+        force acts) at every /tf time of its window and at its first step; removed at its
+        end."""
+        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+        t = block["t"]
+        eps = 0.25 * self.period
+        ticks = _ticks(t, self.every, self.period)
+        out = []
+        for i, (t0, t1, force, lateral, height) in enumerate(self.pushes):
+            inside = (t >= t0 - eps) & (t < t1 - eps)
+            rows = inside & ticks
+            if inside.any() and not self._pushing[i]:
+                rows[np.argmax(inside)] = self._pushing[i] = True
+            at = np.flatnonzero(rows)
+            size = float(np.linalg.norm(force))
+            if len(at) and size > 0:
+                q = chassis_xyzw(block, at)
+                axle = np.column_stack([block[k][at] for k in ("pos_x", "pos_y", "pos_z")])
+                tip = axle + _rotate(q, np.array([0.0, lateral, height]))
+                tail = tip - force / PUSH_SCALE
+                turn = _turn_x_to(force / size)
+                for k, start in zip(at.tolist(), tail.tolist(), strict=True):
+                    ns = round(float(t[k]) * NS)
+                    update = SceneUpdate()
+                    entity = update.entities.add(id=f"push_{i}", frame_id="world")
+                    entity.timestamp.seconds, entity.timestamp.nanos = divmod(ns, NS)
+                    arrow = entity.arrows.add()
+                    _set_pose(arrow.pose, start, turn)
+                    length = size / PUSH_SCALE
+                    arrow.shaft_length, arrow.head_length = 0.8 * length, 0.2 * length
+                    arrow.shaft_diameter, arrow.head_diameter = 0.02, 0.05
+                    _set_color(arrow.color, (0.9, 0.16, 0.16, 1.0))
+                    out.append((ns, update.SerializeToString()))
+            if self._pushing[i] and not self._pushed[i] and (t >= t1 - eps).any():
+                self._pushed[i] = True
+                ns = round(t1 * NS)
+                update = SceneUpdate()
+                gone = update.deletions.add(id=f"push_{i}")
+                gone.timestamp.seconds, gone.timestamp.nanos = divmod(ns, NS)
+                out.append((ns, update.SerializeToString()))
+        return out
+
+    def _drop(self, block: dict[str, np.ndarray]) -> list[tuple[int, bytes]]:
+        """The payload where it lands, from the control step of its drop on."""
+        t = block["t"]
+        after = t >= self.drop_time - 0.25 * self.period
+        if self._dropped or self.payload is None or not after.any():
+            return []
+        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+        self._dropped = True
+        k = int(np.argmax(after))
+        ns = round(float(t[k]) * NS)
+        px, py, _ = self.payload.pos
+        yaw = float(block["yaw"][k])
+        dx, dy = px - float(block["pos_x"][k]), py - float(block["pos_y"][k])
+        x = math.cos(yaw) * dx + math.sin(yaw) * dy  # in the chassis' heading
+        y = -math.sin(yaw) * dx + math.cos(yaw) * dy
+        half_x, half_y, top = self.platform
+        update = SceneUpdate()
+        if abs(x) <= half_x and abs(y) <= half_y:
+            entity = update.entities.add(id="payload", frame_id="chassis", frame_locked=True)
+            centre: tuple[float, float, float] = (x, y, top + self.payload.size[2])
+        else:
+            entity = update.entities.add(id="payload", frame_id="world")
+            centre = (px, py, self.floor)
+        entity.timestamp.seconds, entity.timestamp.nanos = divmod(ns, NS)
+        box = Part("payload", "payload", "box", centre, _NO_TURN, self.payload.size,
+                   self.payload.rgba)  # fmt: skip
+        _add_shape(entity, box)
+        return [(ns, update.SerializeToString())]
+
+
+def chassis_xyzw(block: dict[str, np.ndarray], rows: np.ndarray) -> np.ndarray:
+    """The chassis' orientation at ``rows`` of a 3D block, xyzw (n, 4)."""
+    from segway_mj.world.draw import chassis_quaternion
+
+    return chassis_quaternion(block["yaw"][rows], block["theta"][rows], block["roll"][rows])
+
+
+def _rotate(xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``v`` (3,) turned by each quaternion of ``xyzw`` (n, 4): (n, 3)."""
+    q, w = xyzw[:, :3], xyzw[:, 3:]
+    u = np.cross(q, np.broadcast_to(v, q.shape))
+    return v + 2 * w * u + 2 * np.cross(q, u)
+
+
+def _turn_x_to(u: np.ndarray) -> tuple[float, float, float, float]:
+    """The shortest turn (wxyz) taking +x to the unit vector ``u``: a Foxglove arrow points
+    along its pose's +x."""
+    w, x, y, z = 1.0 + u[0], 0.0, -u[2], u[1]
+    if w < 1e-9:  # u = -x: half a turn about z
+        return (0.0, 0.0, 0.0, 1.0)
+    n = math.sqrt(w * w + y * y + z * z)
+    return (w / n, x, y / n, z / n)
 
 
 class _Stream:
@@ -236,9 +485,7 @@ class _LogFile:
         path: Path,
         header: dict[str, dict[str, str]],
         scene: bytes,
-        r: float,
-        tf_every: int,
-        period: float,
+        frames: _PlanarFrames | _WorldFrames,
         signals: dict[str, str],
     ) -> None:
         import foxglove
@@ -249,7 +496,7 @@ class _LogFile:
 
         _quiet_foxglove()
         self._stream, self.path = _Stream(stream), path
-        self._r, self._tf_every, self._period = r, tf_every, period
+        self._frames = frames
         # A context of its own: this file's channels reach no other sink, nor another log's.
         # Kept: the SDK closes a context's channels when the context is collected.
         self._context = context = foxglove.Context()
@@ -273,13 +520,13 @@ class _LogFile:
                 metadata=metadata,
             )
 
-        self._tf, scene_channel = (
+        self._tf, self._scene = (
             channel(
                 topic, cls.DESCRIPTOR.full_name, build_file_descriptor_set(cls).SerializeToString()
             )
             for topic, cls in ((TF_TOPIC, FrameTransform), (SCENE_TOPIC, SceneUpdate))
         )
-        scene_channel.log(scene, log_time=0)
+        self._scene.log(scene, log_time=0)
         self._state = channel(
             STATE_TOPIC,
             STATE_TYPE,
@@ -316,9 +563,11 @@ class _LogFile:
             signal = self._signals_channel.log
             for t, data in zip(times, encode_rows(block, self._signals), strict=True):
                 signal(data, log_time=t)
-        for t, body, wheel in _frame_transforms(block, self._r, self._tf_every, self._period):
-            tf(body, log_time=t)
-            tf(wheel, log_time=t)
+        for t, frames in self._frames.transforms(block):
+            for data in frames:
+                tf(data, log_time=t)
+        for t, data in self._frames.scenes(block):
+            self._scene.log(data, log_time=t)
         self._flush()  # a chunk per block: a killed writer loses one block at most
 
     def sync(self) -> None:
@@ -444,12 +693,22 @@ class McapSink:
         from segway_mj.plant import parts_of
 
         self._timestep = scenario.timestep
-        # Geometry for Foxglove's 3D panel, as compiled for this scenario's plant.
-        scene = scene_update(parts_of(scenario.plant))
         # Frame transforms at up to TF_RATE: plenty for a 3D panel, cheap to write.
         tf_every = max(1, round(1.0 / (TF_RATE * scenario.control_period)))
+        # Geometry for Foxglove's 3D panel, as compiled for this scenario's plant.
+        frames: _PlanarFrames | _WorldFrames
+        if scenario.world.is3d:
+            from segway_mj.world.draw import drawing
+
+            shapes = drawing(scenario)
+            payload = scenario.world.options.payload
+            scene = scene_update3d(shapes, held=payload is not None and payload.drop_time > 0)
+            frames = _WorldFrames(shapes, scenario, tf_every, scenario.control_period)
+        else:
+            scene = scene_update(parts_of(scenario.plant))
+            frames = _PlanarFrames(scenario.plant.r, tf_every, scenario.control_period)
         signals = workspace.pipeline_for(scenario).signals
-        file_args = (header, scene, scenario.plant.r, tf_every, scenario.control_period, signals)
+        file_args = (header, scene, frames, signals)
         # Checked and opened here, so a path that cannot be written fails before the run.
         check_output(self.path, "mcap")
         try:

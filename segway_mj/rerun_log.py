@@ -659,14 +659,9 @@ class RerunSink:
                 translation=np.column_stack([b["pos_x"], b["pos_y"], zeros])
             ),
         )
-        half = [b["yaw"] / 2, b["theta"] / 2, b["roll"] / 2]
-        (cy, cp, cr), (sy, sp, sr) = ([np.cos(a) for a in half], [np.sin(a) for a in half])
-        xyzw = np.column_stack([
-            cy * cp * sr - sy * sp * cr,
-            cy * sp * cr + sy * cp * sr,
-            sy * cp * cr - cy * sp * sr,
-            cy * cp * cr + sy * sp * sr,
-        ])  # fmt: skip
+        from segway_mj.world.draw import RIDER_HINGE, chassis_quaternion
+
+        xyzw = chassis_quaternion(b["yaw"], b["theta"], b["roll"])
         rec.send_columns(
             "world/track/segway",
             indexes=times,
@@ -674,8 +669,6 @@ class RerunSink:
                 translation=np.column_stack([zeros, zeros, b["pos_z"]]), quaternion=xyzw
             ),
         )
-        from segway_mj.world.draw import RIDER_HINGE
-
         phi, lean = b["wheel_angle"] - b["theta"], b["lean"]
         # A turn about the y axis (the axle) or about the rider's hinge at (0, 0, h) above it.
         for entity, angle, h in (
