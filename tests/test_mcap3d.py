@@ -19,7 +19,10 @@ from scipy.spatial.transform import Rotation
 from segway_mj import scenario
 from segway_mj.cli import main
 from segway_mj.mcap_log import SCENE_TOPIC, TF_TOPIC, read_log, read_signals
+from segway_mj.sim import make_controller
 from segway_mj.world.model import load_model3d
+from segway_mj.world.plant3d import Segway3D
+from segway_mj.world.run import Initial3D, run_3d
 
 # Flat ground; a turn (yaw), a shove from the right (roll) and the rider leaning (lean).
 MOVING = """\
@@ -252,6 +255,27 @@ def test_the_payload_is_drawn_on_the_platform_from_its_drop(terrain: Path) -> No
     (box,) = entity.cubes
     assert box.pose.position.z == pytest.approx(0.06 + 0.08)  # resting on the platform
     assert box.pose.position.x == pytest.approx(-0.16, abs=0.01)  # the axle barely moved
+
+
+def test_the_drawn_payload_is_where_the_simulation_puts_it(terrain: Path) -> None:
+    # The log holds no pose of the payload: the scene draws it where it should land. The
+    # validation runner (the product run, step for step) says where it did.
+    sc = scenario.load(terrain.with_suffix(".toml"))
+    law, _ = make_controller(sc)
+    law.reset(control_period=sc.control_period)
+    seg = Segway3D(sc.plant, sc.world.options, timestep=sc.timestep)
+    run_3d(
+        sc.world.options, law.compiled(), sc.duration, params=sc.plant, timestep=sc.timestep,
+        control_period=sc.control_period, initial=Initial3D(theta=sc.initial.theta),
+        heading=sc.world.heading, segway=seg,
+    )  # fmt: skip
+    d = seg.data
+    pid = mujoco.mj_name2id(seg.model, mujoco.mjtObj.mjOBJ_BODY, "payload")
+    w, x, y, z = d.xquat[seg.chassis_id]
+    true = Rotation.from_quat([x, y, z, w]).inv().apply(d.xpos[pid] - d.xpos[seg.chassis_id])
+    (drawn,) = [e for _, u in _messages(terrain, SCENE_TOPIC)[1:] for e in u.entities]
+    pos = drawn.cubes[0].pose.position
+    np.testing.assert_allclose([pos.x, pos.y, pos.z], true, atol=0.01)
 
 
 def test_rerun_checks_and_converts_the_3d_mcap(terrain: Path, tmp_path: Path) -> None:
