@@ -221,13 +221,37 @@ def scene_update3d(drawing: Drawing, *, held: bool) -> bytes:
     if len(ground.triangles):
         mesh = update.entities.add(id="terrain/bumps", frame_id="world").triangles.add()
         _set_pose(mesh.pose, (0.0, 0.0, 0.0), _NO_TURN)
-        for x, y, z in ground.vertices.tolist():
-            mesh.points.add(x=x, y=y, z=z)
-        mesh.indices.extend(ground.triangles.ravel().tolist())
+        mesh.MergeFromString(_points_field(ground.vertices) + _indices_field(ground.triangles))
         _set_color(mesh.color, (0.45, 0.4, 0.3, 1.0))
     if held and drawing.payload is not None:
         _add_shape(update.entities.add(id="payload", frame_id="world"), drawing.payload)
     return update.SerializeToString()
+
+
+@cache
+def _point_dtype() -> np.dtype:
+    # A ``repeated foxglove.Point3 points = 2`` element on the wire: the field's tag and
+    # length (27), then x, y, z as tag + 8 little-endian bytes each (see _row_dtype).
+    return np.dtype([("tag", "u1"), ("len", "u1"), ("tx", "u1"), ("x", "<f8"),
+                     ("ty", "u1"), ("y", "<f8"), ("tz", "u1"), ("z", "<f8")])  # fmt: skip
+
+
+def _points_field(vertices: np.ndarray) -> bytes:
+    """``vertices`` (n, 3) as a TriangleListPrimitive's ``points`` in protobuf's wire format:
+    one numpy copy where ``points.add()`` per vertex took 90 ms for the bumps of
+    ``bumpy-ground`` (tests/test_mcap3d.py checks it against protobuf's own)."""
+    rows = np.empty(len(vertices), dtype=_point_dtype())
+    rows["tag"], rows["len"] = 2 << 3 | 2, 27
+    rows["tx"], rows["ty"], rows["tz"] = 1 << 3 | 1, 2 << 3 | 1, 3 << 3 | 1
+    rows["x"], rows["y"], rows["z"] = vertices[:, 0], vertices[:, 1], vertices[:, 2]
+    return rows.tobytes()
+
+
+def _indices_field(triangles: np.ndarray) -> bytes:
+    """``triangles`` as a TriangleListPrimitive's ``indices`` (field 5, packed fixed32): as
+    :func:`_points_field`, where ``indices.extend`` took 50 ms for ``bumpy-ground``."""
+    packed = np.ascontiguousarray(triangles, dtype="<u4").tobytes()
+    return _varint(5 << 3 | 2) + _varint(len(packed)) + packed
 
 
 class _PlanarFrames:

@@ -278,6 +278,20 @@ def test_the_drawn_payload_is_where_the_simulation_puts_it(terrain: Path) -> Non
     np.testing.assert_allclose([pos.x, pos.y, pos.z], true, atol=0.01)
 
 
+def test_the_mesh_encoder_matches_protobuf() -> None:
+    from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
+
+    from segway_mj.mcap_log import _indices_field, _points_field
+
+    vertices = np.array([[0.0, -0.0, 1.5], [np.pi, -1e300, 5e-324], [2.0, 0.0, -3.25]])
+    triangles = np.array([[0, 1, 2], [2, 2**31, 2**32 - 1]], dtype=np.uint32)
+    ours = TriangleListPrimitive.FromString(_points_field(vertices) + _indices_field(triangles))
+    ref = TriangleListPrimitive(indices=triangles.ravel().tolist())
+    for x, y, z in vertices.tolist():
+        ref.points.add(x=x, y=y, z=z)
+    assert ours == ref
+
+
 def test_rerun_checks_and_converts_the_3d_mcap(terrain: Path, tmp_path: Path) -> None:
     rerun = rerun_binary()
     check = subprocess.run(
