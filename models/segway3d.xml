@@ -74,7 +74,9 @@
       <geom name="platform" class="visual_body" pos="0 0 0.03" size="0.25 0.2 0.03"/>
       <geom name="column" class="visual_body" pos="0.12 0 0.6" size="0.03 0.03 0.54"/>
       <geom name="handlebar" class="visual_body" pos="0.12 0 1.14" size="0.03 0.3 0.02"/>
-      <site name="imu" pos="0 0 0.1" size="0.02"/>
+      <!-- The IMU at the axle, as on the planar model: the estimators take the axle's own
+           acceleration out of the accelerometer's reading (segway_mj/sensing/estimators.py). -->
+      <site name="imu" pos="0 0 0" size="0.02"/>
       <!-- The rider stands on the platform; the lean hinge is at the ankles. -->
       <body name="rider" pos="0 0 0.06">
         <joint name="rider_lean" type="hinge" axis="0 1 0"/>
@@ -120,8 +122,14 @@
   </actuator>
 
   <sensor>
-    <gyro name="imu_gyro" site="imu"/>
-    <accelerometer name="imu_accel" site="imu"/>
+    <!-- Source: as models/segway.xml's IMU (InvenSense MPU-6000/MPU-6050, the widest
+         full-scale ranges: +-34.9 rad/s, +-156.9 m/s^2). They read the chassis' own 3D
+         motion; noise, bias, rates, latency and dropouts are the sensing stage's, per
+         scenario. Each wheel's encoder reads its hinge: the angle relative to the chassis. -->
+    <gyro name="imu_gyro" site="imu" cutoff="34.9"/>
+    <accelerometer name="imu_accel" site="imu" cutoff="156.9"/>
+    <jointpos name="wheel_left_encoder" joint="wheel_left"/>
+    <jointpos name="wheel_right_encoder" joint="wheel_right"/>
   </sensor>
 
   <keyframe>

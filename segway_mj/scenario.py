@@ -629,7 +629,7 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
     sensing = _parse_sensing(rd, raw, timestep)
     world = _parse_world(rd, raw, model, duration)
     if world.is3d:
-        _only_planar(rd, raw, motor, sensing)
+        _only_planar(rd, motor)
 
     return Scenario(
         name=name,
@@ -1021,15 +1021,14 @@ def _parse_world(rd: _Reader, raw: dict[str, Any], model: str, duration: float) 
     )
 
 
-def _only_planar(
-    rd: _Reader, raw: dict[str, Any], motor: MotorParams, sensing: dict[str, Any]
-) -> None:
-    """Keys the 3D model does not take yet: one clear error rather than a silent ideal."""
-    why = 'is not supported on plant.model = "3d" yet (the planar model only)'
-    if motor.enabled:
-        raise rd.fail("motor", why)
-    if sensing["sensors"].enabled:
-        raise rd.fail("sensors" if "sensors" in raw else "estimator.type", why)
+def _only_planar(rd: _Reader, motor: MotorParams) -> None:
+    """What the 3D model takes differently: one clear error rather than a silent change."""
+    if motor.enabled and motor.motors % 2 != 0:
+        # Each wheel has its own motors: half of them each, which an odd count cannot give.
+        raise rd.fail(
+            "motor.motors",
+            f'must be even on plant.model = "3d" (each wheel gets half), got {motor.motors!r}',
+        )
 
 
 def _world_of(d: dict[str, Any]) -> World:

@@ -240,14 +240,16 @@ def _plant3d(scenario: Scenario, plant: Any) -> Any:
     from segway_mj.world.plant3d import Segway3D
 
     w = scenario.world.options
+    motor = scenario.motor if scenario.motor.enabled else None
     if (
         isinstance(plant, Segway3D)
         and plant.params == scenario.plant
         and plant.world == w
         and plant.timestep == scenario.timestep
+        and plant.motor == motor
     ):
         return plant
-    return Segway3D(scenario.plant, w, timestep=scenario.timestep)
+    return Segway3D(scenario.plant, w, timestep=scenario.timestep, motor=motor)
 
 
 class _Run:

@@ -7,7 +7,8 @@ winding resistance, the current limit (its ``saturation``) and the winding's L/R
 law's wheel torque into a voltage, and the gearbox's efficiency.
 
 The ``motors`` identical motors of the axle turn together in the planar model, so they are
-one equivalent motor (:func:`equivalent`): constant $K$, resistance $R = R_1/n$, current
+one equivalent motor (:func:`equivalent`; on the 3D model each wheel's half of them is one,
+driven on its own from its own speed): constant $K$, resistance $R = R_1/n$, current
 limit $I = n I_1$, inductance $L = L_1/n$ (the same time constant). Through a gearbox of
 ratio $N$ and efficiency $\eta$ the wheel gets $\tau = \eta N K i$ and the motor turns at
 $N\omega$, $\omega$ the wheel's speed relative to the body. The drive (:func:`drive`), at
@@ -61,6 +62,19 @@ N_PARAMS = 7
 HELD, CURRENT_NOW = N_PARAMS, N_PARAMS + 1
 REGION = N_PARAMS + 2
 MOTOR = 1  # the actuation stage's kind for the DC motor (0: the ideal torque)
+# On the 3D model each wheel has its own motors and drive (segway_mj.world.stage): the region
+# holds one wheel's parameters (both wheels' are the same), the common torque held, then
+# each wheel's signals of the step (left, then right; SIGNALS order).
+WHEEL_OUT = REGION
+REGION3D = WHEEL_OUT + 2 * len(SIGNALS)
+WHEEL_SIGNAL_UNITS = {
+    f"motor_{what}_{side}": SIGNAL_UNITS[f"motor_{what}"]
+    for side in ("left", "right")
+    for what in ("tau", "current", "voltage")
+}
+"""The 3D model's drive logs, beside :data:`SIGNALS` (there: the torque and current of both
+wheels' motors together, their mean voltage, the power of both, 1.0 where either wheel's
+limit held it back), each wheel's own torque, current and terminal voltage."""
 ACT = 8  # mjtState's mjSTATE_ACT: the actuators' activations (the dcmotor's current)
 
 
@@ -85,9 +99,10 @@ class Equivalent:
     damping: float
 
 
-def equivalent(motor: MotorParams) -> Equivalent:
-    """The equivalent motor of ``motor.motors`` identical motors in parallel on one shaft."""
-    n = motor.motors
+def equivalent(motor: MotorParams, wheels: int = 1) -> Equivalent:
+    """The equivalent motor of ``motor.motors`` identical motors in parallel on one shaft,
+    or, with ``wheels`` 2 (the 3D model: each wheel its own shaft), of each wheel's share."""
+    n = motor.motors if wheels == 1 else motor.motors / wheels
     return Equivalent(
         k=motor.k,
         resistance=motor.resistance / n,
@@ -102,9 +117,10 @@ def equivalent(motor: MotorParams) -> Equivalent:
     )
 
 
-def params(motor: MotorParams, timestep: float) -> np.ndarray:
-    """The drive's parameter vector for one run (``P_*`` order)."""
-    e = equivalent(motor)
+def params(motor: MotorParams, timestep: float, wheels: int = 1) -> np.ndarray:
+    """The drive's parameter vector for one run (``P_*`` order), of one wheel's motors when
+    ``wheels`` is 2 (:func:`equivalent`)."""
+    e = equivalent(motor, wheels)
     # MuJoCo integrates the current exactly over a step: i' = i_ss + (i - i_ss) e^(-dt R/L).
     decay = math.exp(-timestep * e.resistance / e.inductance) if e.inductance > 0 else 0.0
     return np.array(

@@ -264,6 +264,8 @@ def actuate(m: Any, d: Any, ws: Any, st: Any, u: float) -> float:
     if ws[ACTUATION + KIND] == 0.0:
         return u
     stage_region(ws, ACTUATION)[dc.HELD] = u
+    if ws[PLANT + KIND] != 0.0:  # the 3D plant stage drives each wheel's motor (_write_ctrl)
+        return u
     return motor_step(m, d, ws, st)
 
 
@@ -381,7 +383,21 @@ def _write_ctrl(m: Any, d: Any, ws: Any, k: int, due: int) -> None:
         c = ws[U : U + 1]
         mj_setState(m, d, c.ctypes, CTRL)
         return
-    w3.drive(m, d, stage_region(ws, PLANT), stage_signals(ws, PLANT), k * ws[DT], due, ws[U])
+    motor = int(ws[ACTUATION + KIND])
+    applied = w3.drive(
+        m,
+        d,
+        stage_region(ws, PLANT),
+        stage_signals(ws, PLANT),
+        k * ws[DT],
+        due,
+        ws[U],
+        motor,
+        stage_region(ws, ACTUATION),
+        stage_signals(ws, ACTUATION),
+    )
+    if motor != 0 and applied > ws[PEAK_TAU]:  # the motors': every step
+        ws[PEAK_TAU] = applied
 
 
 @njit(cache=True, nogil=True)
@@ -408,13 +424,13 @@ def end_step(m: Any, d: Any, ws: Any, due: int, u: float) -> bool:
             _count_sign(ws, ws[int(ws[OUT]) + fi])
         _record(ws, k, st, u)
         countdown = int(ws[HOLD])
+    elif ws[PLANT + KIND] != 0.0:  # the held wheel torques (or motors), the rider's lean
+        _write_ctrl(m, d, ws, k, 0)
     elif ws[ACTUATION + KIND] != 0.0:
         so = int(ws[STATE])
         ws[U] = motor_step(m, d, ws, ws[so : so + 7])
         c = ws[U : U + 1]
         mj_setState(m, d, c.ctypes, CTRL)
-    elif ws[PLANT + KIND] != 0.0:  # the held wheel torques, the rider's moving lean target
-        _write_ctrl(m, d, ws, k, 0)
     ws[COUNTDOWN] = countdown - 1
     ws[K] = k + 1
     return True

@@ -8,13 +8,15 @@ Each channel (gyro pitch rate, accelerometer x and z, wheel encoder) is sampled 
 (``x`` MuJoCo's reading, ``s`` the scale error, ``b_0`` the bias, ``b_k`` the bias random
 walk, ``n_k``, ``w_k`` standard normal draws), quantised to its grid (rounded for the IMU's
 ADC, floored to whole counts for the encoder), delayed by ``latency`` whole samples, and lost
-with probability ``dropout`` (the last delivered value is then held). The draws come from
+with probability ``dropout`` (the last delivered value is then held). On the 3D model each
+wheel's encoder is a channel of its own, and the ``encoder`` signal their mean. The draws come from
 numba's generator, which is per thread: the stage seeds it at the first step of every run,
 so a run gives the same samples whatever thread runs it.
 
 Region layout (float64; built by :mod:`segway_mj.sensing.stages`): ``[seed, n_channels,
 offset of channel 0, ...]``, then per channel ``CHANNEL`` slots and a ring of ``latency + 1``
-samples. The stage's signals are the delivered measurements, one per channel, held.
+samples. The stage's signals are the delivered measurements, held: one per channel (the 3D
+model's two encoder channels deliver to one, their mean).
 """
 
 from __future__ import annotations
@@ -36,11 +38,14 @@ SCALE = 6  # 1 + scale error
 LSB = 7  # quantisation step (0: none)
 FLOOR = 8  # 1: floor to the grid (whole encoder counts), 0: round (an ADC)
 DROPOUT = 9  # probability that a sample is lost
+OUTPUT = 10  # the stage's signal the channel delivers to
+WEIGHT = 11  # 1: it is that signal; else its share of a mean (the 3D model's two encoders)
 # ... and memory
-WALKED = 10  # the bias random walk's current value
-HEAD = 11  # the ring's next slot
-TAKEN = 12  # samples taken so far
-CHANNEL = 13  # slots before the ring
+WALKED = 12  # the bias random walk's current value
+HEAD = 13  # the ring's next slot
+TAKEN = 14  # samples taken so far
+DELIVERED = 15  # the last sample delivered
+CHANNEL = 16  # slots before the ring
 
 GYRO, ACCEL_X, ACCEL_Z, ENCODER = 0, 1, 2, 3
 NAMES = ("gyro", "accel_x", "accel_z", "encoder")
@@ -49,6 +54,12 @@ NAMES = ("gyro", "accel_x", "accel_z", "encoder")
 # x and z; tests/test_sensing.py checks them against the compiled model.
 SOURCES = (1, 3, 5, 6)
 UNITS = ("rad/s", "m/s²", "m/s²", "rad")
+# On the 3D model (models/segway3d.xml: imu_gyro, imu_accel, wheel_left_encoder,
+# wheel_right_encoder, then the wheels' touch sensors) the IMU reads the chassis' own motion
+# and each wheel has its encoder (its hinge: the angle relative to the chassis); the
+# ``encoder`` signal is the mean of both as delivered, the law's wheel state as on the
+# real machine. tests/test_sensing3d.py checks these against the compiled model.
+SOURCES3D = (1, 3, 5, 6, 7)
 
 
 @njit(cache=True, nogil=True)
@@ -83,11 +94,26 @@ def sample(p: Any, sd: Any, out: Any, k: int) -> None:
     ``out`` (the delivered measurements, held between samples)."""
     if k == 0:
         np.random.seed(int(p[0]))
-    for i in range(int(p[1])):
+    n = int(p[1])
+    mixed = False
+    for i in range(n):
         at = int(p[2 + i])
         c = p[at : at + CHANNEL + int(p[at + LATENCY]) + 1]
         if k % int(c[PERIOD]) != 0:
             continue
         delivered, y = _sample_channel(c, sd[int(c[SOURCE])])
         if delivered:
-            out[i] = y
+            c[DELIVERED] = y
+            if c[WEIGHT] == 1.0:
+                out[int(c[OUTPUT])] = y
+        if c[WEIGHT] != 1.0:
+            mixed = True
+    if mixed:  # a mean of channels (all sampled at this step): of what each last delivered
+        for i in range(n):
+            c = p[int(p[2 + i]) :]
+            if c[WEIGHT] != 1.0:
+                out[int(c[OUTPUT])] = 0.0
+        for i in range(n):
+            c = p[int(p[2 + i]) :]
+            if c[WEIGHT] != 1.0:
+                out[int(c[OUTPUT])] += c[WEIGHT] * c[DELIVERED]

@@ -17,8 +17,18 @@ def _period(c: SensorChannel, timestep: float) -> int:
     return max(1, round(1.0 / (c.rate * timestep))) if c.rate else 1
 
 
-def _channel(source: int, c: SensorChannel, timestep: float, *, floor: bool) -> np.ndarray:
-    """One channel's slots (see :mod:`segway_mj.sensing.sensors`) and its ring."""
+def _channel(
+    source: int,
+    c: SensorChannel,
+    timestep: float,
+    *,
+    floor: bool,
+    output: int,
+    weight: float = 1.0,
+) -> np.ndarray:
+    """One channel's slots (see :mod:`segway_mj.sensing.sensors`) and its ring: it reads
+    ``sensordata[source]`` and delivers to signal ``output`` (``weight``: its share of a
+    mean there)."""
     period = _period(c, timestep)
     interval = period * timestep  # s between two samples
     slots = np.zeros(ss.CHANNEL + c.latency + 1)
@@ -29,22 +39,31 @@ def _channel(source: int, c: SensorChannel, timestep: float, *, floor: bool) -> 
     slots[ss.BIAS], slots[ss.WALK] = c.bias, c.bias_random_walk * math.sqrt(interval)
     slots[ss.SCALE], slots[ss.LSB] = 1.0 + c.scale_error, c.resolution
     slots[ss.FLOOR], slots[ss.DROPOUT] = float(floor), c.dropout
+    slots[ss.OUTPUT], slots[ss.WEIGHT] = output, weight
     return slots
 
 
 def sensing(scenario: Scenario) -> Stage:
     """The sensing stage of ``scenario``: off unless its ``[sensors]`` table (or an
-    estimator other than ``ideal``) turns it on."""
+    estimator other than ``ideal``) turns it on. On the 3D model each wheel's encoder is a
+    channel (the same ``[sensors.encoder]`` keys, its own draws) and ``encoder`` their mean."""
     sn = scenario.sensors
     if not sn.enabled:
         return Stage()
     dt = scenario.timestep
+    src = ss.SOURCES3D if scenario.world.is3d else ss.SOURCES
     chans = [
-        _channel(ss.SOURCES[ss.GYRO], sn.gyro, dt, floor=False),
-        _channel(ss.SOURCES[ss.ACCEL_X], sn.accelerometer, dt, floor=False),
-        _channel(ss.SOURCES[ss.ACCEL_Z], sn.accelerometer, dt, floor=False),
-        _channel(ss.SOURCES[ss.ENCODER], sn.encoder, dt, floor=True),
+        _channel(src[ss.GYRO], sn.gyro, dt, floor=False, output=ss.GYRO),
+        _channel(src[ss.ACCEL_X], sn.accelerometer, dt, floor=False, output=ss.ACCEL_X),
+        _channel(src[ss.ACCEL_Z], sn.accelerometer, dt, floor=False, output=ss.ACCEL_Z),
     ]
+    if scenario.world.is3d:
+        chans += [
+            _channel(src[ss.ENCODER + i], sn.encoder, dt, floor=True, output=ss.ENCODER, weight=0.5)
+            for i in range(2)
+        ]
+    else:
+        chans.append(_channel(src[ss.ENCODER], sn.encoder, dt, floor=True, output=ss.ENCODER))
     head = np.zeros(2 + len(chans))
     head[0], head[1] = sn.seed, len(chans)
     at = len(head)

@@ -19,7 +19,8 @@ class Estimator(Protocol):
     gyro : the IMU's pitch rate, rad/s.
     accel_x, accel_z : the IMU's specific force along the body's x and z axes, m/s² (the
         IMU sits at the axle; upright at rest it reads (0, g)).
-    encoder : the wheel's angle relative to the body, rad.
+    encoder : the wheel's angle relative to the body, rad (on the 3D model the mean of both
+        wheels' encoders).
 
     Returns (θ, θ', θw, θw'), rad and rad/s, as the :class:`~segway_mj.Controller` takes
     them. ``[estimator.custom]`` keys go to the constructor. A Python estimator makes the

@@ -9,10 +9,12 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from segway_mj.actuation.motor import equivalent
 from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
 from segway_mj.plant import _parsed
 from segway_mj.resources import resource_dir
+from segway_mj.scenario import MotorParams
 from segway_mj.world.options import Bumps, WorldOptions
 
 MODEL3D_PATH = resource_dir("models") / "segway3d.xml"
@@ -86,6 +88,7 @@ def load_model3d(
     *,
     timestep: float | None = None,
     path: Path = MODEL3D_PATH,
+    motor: MotorParams | None = None,
 ) -> mujoco.MjModel:
     """Compile ``models/segway3d.xml`` with the plant's parameters and the world's ground.
 
@@ -93,6 +96,7 @@ def load_model3d(
     masses, lengths, inertias, the wheel radius and the motor limit (``tau_max`` is the
     limit of the sum of both motors: each gets half) are edited in the spec, then the
     ground is added (patches, slope, steps, height field) and the contacts' friction set.
+    An enabled ``motor`` makes each wheel's actuator a DC motor (:func:`_apply_motor`).
     """
     p = params or PlantParams()
     w = world or WorldOptions()
@@ -104,6 +108,8 @@ def load_model3d(
     _add_payload(spec, p, w)
     _add_ground(spec, w, p.r)
     _apply_losses(spec, w, p)
+    if motor is not None and motor.enabled:
+        _apply_motor(spec, motor)
     _add_touch(spec, p.r)
     spec.delete(spec.key("upright"))  # its qpos would not match a payload's extra joint
     return spec.compile()
@@ -307,6 +313,30 @@ def _apply_losses(spec: mujoco.MjSpec, w: WorldOptions, p: PlantParams) -> None:
         j.frictionloss = loss.bearing_friction
         if loss.rolling_resistance > 0:
             _add_rolling_resistance(spec, side, loss.rolling_resistance * p.r * _wheel_load(p))
+
+
+def _apply_motor(spec: mujoco.MjSpec, motor: MotorParams) -> None:
+    """Each wheel's actuator MuJoCo's DC motor, voltage in: the equivalent of that wheel's
+    half of the motors (:func:`segway_mj.actuation.equivalent` with two wheels), as the
+    planar model's one (:func:`segway_mj.plant.build_motor`); the motors' friction adds to
+    the bearing's on each wheel's hinge."""
+    e = equivalent(motor, wheels=2)
+    for side in ("left", "right"):
+        act = spec.actuator(f"wheel_{side}_motor")
+        act.set_to_dcmotor(
+            motorconst=[e.k, e.k],
+            resistance=e.resistance,
+            saturation=[0.0, e.current_limit, 0.0],
+            inductance=[e.inductance, 0.0],
+        )
+        act.gear = [e.gear, 0.0, 0.0, 0.0, 0.0, 0.0]
+        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE  # the drive clips the voltage
+        j = spec.joint(f"wheel_{side}")
+        j.frictionloss = j.frictionloss + e.frictionloss
+        # As stiff as on the planar model: a soft dry-friction joint creeps under load.
+        j.solref_friction = [0.002, 1.0]
+        j.solimp_friction = [0.9999, 0.9999, 0.001, 0.5, 2.0]
+        j.damping = [j.damping[0] + e.damping, 0.0, 0.0]
 
 
 def _wheel_load(p: PlantParams) -> float:

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from segway_mj.dynamics import PlantParams, b_coefficient
+from segway_mj.scenario import MotorParams
 from segway_mj.world.model import GHOST, body_split, lean_gains, load_model3d
 from segway_mj.world.options import Push, WorldOptions
 from segway_mj.world.state import STATE_SIZE, planar_state
@@ -50,10 +51,13 @@ class Segway3D:
         world: WorldOptions | None = None,
         *,
         timestep: float | None = None,
+        motor: MotorParams | None = None,
     ) -> None:
         self.params = params or PlantParams()
         self.world = world or WorldOptions()
-        self.model = load_model3d(self.params, self.world, timestep=timestep)
+        # Each wheel's DC motor, when enabled; None: the ideal torque actuators.
+        self.motor = motor if motor is not None and motor.enabled else None
+        self.model = load_model3d(self.params, self.world, timestep=timestep, motor=self.motor)
         self.data = mujoco.MjData(self.model)
         self._scratch = mujoco.MjData(self.model)  # for mj_setConst, which overwrites its data
         m = self.model
@@ -143,10 +147,9 @@ class Segway3D:
             m.body_gravcomp[self.payload_id] = self._gravcomp0
         mujoco.mj_forward(m, d)
 
-    # What the scenario's run asks of any plant (segway_mj.sim): sensing and motors are the
-    # planar model's only (the scenario refuses them on 3D).
-    sensors = False
-    motor = None
+    # What the scenario's run asks of any plant (segway_mj.sim): MuJoCo's sensors are always
+    # computed on the 3D model (its stage reads the wheels' touch sensors).
+    sensors = True
 
     def b_of_theta(self, theta: np.ndarray) -> np.ndarray:
         """The planar-equivalent control coefficient b(θ) of this plant's parameters (the

@@ -4,9 +4,10 @@ The closed loop (:mod:`segway_mj.native.kernel`) runs the planar law on a 7-slot
 (time, x, θ, φ, ẋ, θ', φ'), φ the wheel's angle relative to the body. On the 3D model this
 stage fills those slots with the planar-equivalent state (:func:`~segway_mj.world.state.
 planar_state`: x and ẋ along the heading, φ the mean of both wheels), writes the law's common
-torque and the heading controller's differential to the two wheel motors and the rider's
-lean target to its servo, applies the scripted pushes through ``xfrc_applied``, and logs the
-3D signals (:data:`SIGNALS`). The stage's region (parameters, then buffers) is laid out by
+torque and the heading controller's differential to the two wheel motors (each through its
+own DC motor and drive when the scenario's ``[motor]`` is on) and the rider's lean target to
+its servo, applies the scripted pushes through ``xfrc_applied``, and logs the 3D signals
+(:data:`SIGNALS`). The stage's region (parameters, then buffers) is laid out by
 :func:`world_stage`; the kernel calls :func:`read`, :func:`push` and :func:`drive`.
 """
 
@@ -18,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numba import carray, njit
 
+from segway_mj.actuation import motor as dc
 from segway_mj.native.mjapi import CTRL, QPOS, QVEL, TIME, as_ptr, mj_getState, mj_setState
 from segway_mj.world import state as ws3
 
@@ -50,7 +52,9 @@ SIGNALS = {
     "lean": "rad",
 }
 """The stage's logged signals and their units. ``pos_x``/``pos_y``/``pos_z``: the axle's
-position; ``tau_d``: the heading controller's differential torque; ``normal_*``: each
+position; ``tau_d``: the heading controller's differential torque; ``tau_left``/``tau_right``:
+each wheel's commanded torque (with the DC motors on, what they give is the actuation
+stage's ``motor_tau_left``/``motor_tau_right``); ``normal_*``: each
 wheel's contact normal force (of the previous physics step: what MuJoCo's touch sensor
 measured); ``slip_*``: wheel surface speed minus ground speed, r·ω − the wheel centre's
 forward speed; ``contact_*``: 1 while that wheel touches the ground; ``rider_com_x``: the
@@ -71,7 +75,10 @@ N_PUSH, PUSH_AT = 23, 24  # pushes: (k_start, k_end, fx, fy, fz, lateral, height
 HEADING_ON, HEADING_AT = 25, 26  # heading parameters (segway_mj.world.state.heading_params)
 FULL_AT, S10_AT, CTRL_AT = 27, 28, 29  # buffers: time+qpos+qvel, the 10-state, ctrl
 HELD_L, HELD_R = 30, 31  # the wheel torques of the last control step
-FIXED = 32
+# The DC motors (the actuation stage on): each wheel motor's address in ``act`` (-1: none, no
+# inductance), ``m.na``, and a buffer for ``act`` (the windings' currents).
+ACT_L, ACT_R, NA, ACT_AT = 32, 33, 34, 35
+FIXED = 36
 PUSH_WIDTH = 7
 
 
@@ -113,6 +120,8 @@ def world_stage(scenario: Scenario, seg: Segway3D | None = None) -> Stage:
     head[SENSORDATA] = d.sensordata.ctypes.data  # valid while the run's MjData lives
     head[TOUCH_L], head[TOUCH_R] = seg.touch_adr
     head[CHASSIS_COM] = float(m.body_ipos[seg.chassis_id, 2])
+    head[ACT_L], head[ACT_R] = (int(m.actuator_actadr[i]) for i in seg.motor_id)
+    head[NA] = m.na
     parts = [
         ("lean", np.array([v for pt in lean for v in pt], dtype=float)),
         ("push", np.array([v for p in pushes for v in p], dtype=float)),
@@ -120,10 +129,11 @@ def world_stage(scenario: Scenario, seg: Segway3D | None = None) -> Stage:
         ("full", np.zeros(1 + m.nq + m.nv)),
         ("s10", np.zeros(ws3.STATE_SIZE)),
         ("ctrl", np.zeros(m.nu)),
+        ("act", np.zeros(max(m.na, 1))),
     ]
     at = FIXED
     slots = {"lean": LEAN_AT, "push": PUSH_AT, "heading": HEADING_AT, "full": FULL_AT,
-             "s10": S10_AT, "ctrl": CTRL_AT}  # fmt: skip
+             "s10": S10_AT, "ctrl": CTRL_AT, "act": ACT_AT}  # fmt: skip
     for name, arr in parts:
         head[slots[name]] = at
         at += len(arr)
@@ -252,9 +262,14 @@ def lean_target(p: Any, t: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def drive(m: Any, d: Any, p: Any, sig: Any, t: float, due: int, u: float) -> None:
+def drive(
+    m: Any, d: Any, p: Any, sig: Any, t: float, due: int, u: float, motor: int, a: Any, a_sig: Any
+) -> float:
     """Write ``ctrl``: at a control step (``due`` 1) the law's common torque ``u`` split with
-    the heading controller's differential (both then held); every step the lean target."""
+    the heading controller's differential (both then held); every step the lean target and,
+    with the DC motors on (``motor`` nonzero; ``a``, ``a_sig``: the actuation stage's region
+    and signals), each wheel's voltage (:func:`_motors`). Returns |the torque both motors
+    apply| (0 without motors), N·m."""
     if due == 1:
         tau_d = 0.0
         if p[HEADING_ON] != 0.0:
@@ -264,10 +279,45 @@ def drive(m: Any, d: Any, p: Any, sig: Any, t: float, due: int, u: float) -> Non
         p[HELD_R] = 0.5 * (u + tau_d)
         sig[TAU_D], sig[TAU_L], sig[TAU_R] = tau_d, p[HELD_L], p[HELD_R]
     c = _view(p, CTRL_AT, int(p[NU]))
-    c[int(p[MOTOR_L])] = p[HELD_L]
-    c[int(p[MOTOR_R])] = p[HELD_R]
+    applied = 0.0
+    if motor != 0:
+        applied = _motors(m, d, p, c, a, a_sig)
+    else:
+        c[int(p[MOTOR_L])] = p[HELD_L]
+        c[int(p[MOTOR_R])] = p[HELD_R]
     c[int(p[LEAN_ACT])] = lean_target(p, t)
     mj_setState(m, d, c.ctypes, CTRL)
+    return applied
+
+
+@njit(cache=True, nogil=True)
+def _motors(m: Any, d: Any, p: Any, c: Any, a: Any, a_sig: Any) -> float:
+    """Each wheel's DC-motor voltage into ``c`` (ctrl) for this physics step: its held torque
+    through its own drive (:func:`segway_mj.actuation.motor.drive`), its back-EMF from its own
+    speed relative to the chassis, its own current and limits. Fills the actuation signals
+    (both wheels together, then each wheel's); returns |the torque both apply|."""
+    nq, nv, na = int(p[NQ]), int(p[NV]), int(p[NA])
+    qvel = _view(p, FULL_AT, 1 + nq + nv)[1 + nq :]  # the state :func:`read` read at this step
+    current = _view(p, ACT_AT, max(na, 1))
+    if na > 0:
+        mj_getState(m, d, current.ctypes, dc.ACT)
+    n = len(dc.SIGNALS)
+    for side in range(2):
+        out = a[dc.WHEEL_OUT + n * side : dc.WHEEL_OUT + n * (side + 1)]
+        adr = int(p[ACT_L + side])
+        omega = qvel[int(p[IDX + 3 + 2 * side])]
+        v = dc.drive(a, p[HELD_L + side], omega, current[adr] if adr >= 0 else 0.0, out)
+        c[int(p[MOTOR_L + side])] = v
+        a_sig[n + 3 * side] = out[dc.TAU]
+        a_sig[n + 3 * side + 1] = out[dc.CURRENT]
+        a_sig[n + 3 * side + 2] = out[dc.VOLTAGE]
+    left, right = a[dc.WHEEL_OUT : dc.WHEEL_OUT + n], a[dc.WHEEL_OUT + n : dc.WHEEL_OUT + 2 * n]
+    for i in (dc.TAU_CMD, dc.TAU, dc.CURRENT, dc.POWER):
+        a_sig[i] = left[i] + right[i]
+    a_sig[dc.VOLTAGE] = 0.5 * (left[dc.VOLTAGE] + right[dc.VOLTAGE])
+    for i in (dc.VOLTAGE_LIMITED, dc.CURRENT_LIMITED):
+        a_sig[i] = max(left[i], right[i])
+    return abs(a_sig[dc.TAU])
 
 
 def model_edits(scenario: Scenario, seg: Segway3D, ws: np.ndarray) -> list[tuple[int, Any]]:
