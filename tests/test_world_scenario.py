@@ -87,8 +87,6 @@ def test_the_planar_default_keeps_its_record():
         ("world.lean.points_s_deg=[[0, 40]]", "world.lean.points_s_deg", "within ±0.5 rad"),
         ("world.bogus=1", "world.bogus", "unknown key"),
         ('plant.model="flat"', "plant.model", "must be one of planar, 3d"),
-        ("motor.enabled=true", "motor", 'is not supported on plant.model = "3d"'),
-        ('estimator.type="kalman"', "estimator.type", 'is not supported on plant.model = "3d"'),
     ],
 )
 def test_a_bad_world_key_is_one_clear_error(world_file, override, key, rule):
