@@ -156,3 +156,22 @@ def test_a_python_controller_reads_the_3d_estimate():
     slow = simulate(sc, controller=Slow(sc.controller.ppc))
     assert slow.status == "completed"
     assert np.allclose(slow.log["theta"], compiled.log["theta"], rtol=0, atol=1e-9)
+
+
+def test_a_python_estimator_gets_the_3d_measurements(tmp_path, monkeypatch):
+    """The user estimator's Protocol is the planar one: five numbers in, the encoder the
+    wheels' mean; what it returns steers the law."""
+    (tmp_path / "seen3d.py").write_text(
+        "import math\n"
+        "class Raw:\n"
+        "    def reset(self, *, control_period):\n        pass\n"
+        "    def __call__(self, t, gyro, accel_x, accel_z, encoder):\n"
+        "        th = math.atan2(-accel_x, accel_z)\n"
+        "        return (th, gyro, th + encoder, gyro)\n",
+        encoding="utf-8",
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    run = simulate(scenario.load("contact-fig2", ["duration_s=0.3", "estimator.type=seen3d:Raw"]))
+    raw = np.arctan2(-run.log["accel_x"], run.log["accel_z"])
+    assert np.allclose(run.log["est_theta"], raw, rtol=0, atol=1e-12)
+    assert np.allclose(run.log["encoder"], run.log["wheel_angle"] - run.log["theta"], atol=1e-12)
