@@ -220,3 +220,26 @@ def test_rerun_draws_both_wheels_the_rider_the_terrain_and_the_contact_panels(tm
     ) in (0, 1)
     planar_entities = {chunk.entity_path for chunk in RrdReader(str(planar)).stream()}
     assert "/plots/slip" not in planar_entities and "/world/track/segway/wheel" in planar_entities
+
+
+def test_a_stopped_callback_zeroes_every_actuator_of_the_3d_model() -> None:
+    # The callback zeroes the torque once a run stops; on the 3D model that is both wheels'
+    # motors and the rider's servo, read from MuJoCo's own count (not past a 1-slot buffer).
+    import mujoco
+    from numba import njit
+
+    from segway_mj.native import kernel as kn
+    from segway_mj.native.mjapi import as_ptr
+    from segway_mj.world.model import load_model3d
+
+    @njit
+    def zero(m_address: int, d_address: int) -> None:
+        kn._zero_ctrl(as_ptr(m_address), as_ptr(d_address))
+
+    sc = scenario.load("contact-fig2")
+    m = load_model3d(sc.plant, sc.world.options)
+    d = mujoco.MjData(m)
+    assert m.nu >= 3
+    d.ctrl[:] = np.arange(1.0, m.nu + 1.0)
+    zero(m._address, d._address)
+    assert np.array_equal(d.ctrl, np.zeros(m.nu))

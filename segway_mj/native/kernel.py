@@ -47,6 +47,7 @@ from segway_mj.native.mjapi import (
     mj_sensorPos,
     mj_sensorVel,
     mj_setState,
+    mj_stateSize,
     mj_step,
     mj_step1,
     mj_step2,
@@ -535,7 +536,8 @@ def step_held(m_address: int, d_address: int, ws: Any) -> bool:
 
 @njit(cache=True, nogil=True)
 def _zero_ctrl(m: Any, d: Any) -> None:
-    z = np.zeros(1)
+    # Every actuator's: the 3D model has a motor per wheel and the rider's lean servo.
+    z = np.zeros(max(1, mj_stateSize(m, CTRL)))
     mj_setState(m, d, z.ctypes, CTRL)
 
 

@@ -50,6 +50,7 @@ _vp = types.voidptr
 _buf = types.CPointer(types.float64)
 mj_getState: Any = types.ExternalFunction("mj_getState", types.void(_vp, _vp, _buf, types.int32))
 mj_setState: Any = types.ExternalFunction("mj_setState", types.void(_vp, _vp, _buf, types.int32))
+mj_stateSize: Any = types.ExternalFunction("mj_stateSize", types.int32(_vp, types.int32))
 mj_step: Any = types.ExternalFunction("mj_step", types.void(_vp, _vp))
 mj_step1: Any = types.ExternalFunction("mj_step1", types.void(_vp, _vp))
 mj_step2: Any = types.ExternalFunction("mj_step2", types.void(_vp, _vp))
