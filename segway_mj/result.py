@@ -51,6 +51,8 @@ class RunStats:
     final_x: float
     final_v: float
     final_theta: float
+    metrics: dict[str, float] = field(default_factory=dict)
+    """The league's metrics the loop accumulated (segway_mj.native.workspace.NATIVE_METRICS)."""
 
 
 @dataclass

@@ -13,6 +13,15 @@ from typing import Any
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.controllers.lqr import LQRWeights
 from segway_mj.controllers.ppc import PPCGains
+from segway_mj.controllers.reference import (
+    KINDS as REFERENCE_KINDS,
+)
+from segway_mj.controllers.reference import (
+    MAX_SEGMENTS,
+    PROFILES,
+    Reference,
+    Segment,
+)
 from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
 from segway_mj.resources import resource_dir
@@ -86,6 +95,13 @@ class Expect:
     max_abs_theta : bound on max |θ|, rad.       max_final_abs_theta : on |θ| at the end, rad.
     max_peak_abs_tau : on peak |τ|, N·m.         max_settle_time : on the settle time, s.
     max_final_abs_v : on |v| at the end, m/s.    settle_band : |θ| band of the settle time, rad.
+
+    On the league's metrics (:mod:`segway_mj.studies.metrics`, accumulated by the loop):
+    max_iae : on ∫|θ| dt, rad·s.                 max_rms_tau : on the RMS torque, N·m.
+    max_distance : on max |x − x(0)|, m.         max_final_distance : on |x − x(0)| at the end, m.
+    max_mech_energy : on ∫|τ·ω| dt, J.
+    max_tracking_rms, max_tracking_final : on the RMS and the last |error| of the
+    ``[reference]`` (x − x_r in m, or v − v_r in m/s for a speed reference).
     """
 
     inside_rho1: bool = True
@@ -95,6 +111,13 @@ class Expect:
     max_settle_time: float | None = None
     max_final_abs_v: float | None = None
     settle_band: float = math.radians(1.0)
+    max_iae: float | None = None
+    max_rms_tau: float | None = None
+    max_distance: float | None = None
+    max_final_distance: float | None = None
+    max_mech_energy: float | None = None
+    max_tracking_rms: float | None = None
+    max_tracking_final: float | None = None
 
 
 @dataclass(frozen=True)
@@ -263,6 +286,7 @@ class Scenario:
     estimator: EstimatorSpec = field(default_factory=EstimatorSpec)
     motor: MotorParams = field(default_factory=MotorParams)
     world: World = field(default_factory=World)
+    reference: Reference | None = None
 
     @property
     def steps(self) -> int:
@@ -292,6 +316,11 @@ class Scenario:
             del d["motor"]  # the ideal torque, as before motors: the same logs and run hashes
         if self.world == World():
             del d["world"]  # the planar model, as before the 3D world
+        if self.reference is None:
+            del d["reference"]
+        for key in METRIC_EXPECTS:  # unset, as before these bounds existed: the same run ids
+            if d["expect"][key] is None:
+                del d["expect"][key]
         return d
 
 
@@ -332,6 +361,29 @@ _EXPECT = {
     "max_settle_time_s": ("max_settle_time", 1.0),
     "max_final_abs_v_m_s": ("max_final_abs_v", 1.0),
     "settle_band_deg": ("settle_band", _DEG),
+    "max_iae_rad_s": ("max_iae", 1.0),
+    "max_rms_tau_nm": ("max_rms_tau", 1.0),
+    "max_distance_m": ("max_distance", 1.0),
+    "max_final_distance_m": ("max_final_distance", 1.0),
+    "max_mech_energy_j": ("max_mech_energy", 1.0),
+    "max_tracking_rms": ("max_tracking_rms", 1.0),
+    "max_tracking_final": ("max_tracking_final", 1.0),
+}
+METRIC_EXPECTS = (
+    "max_iae",
+    "max_rms_tau",
+    "max_distance",
+    "max_final_distance",
+    "max_mech_energy",
+    "max_tracking_rms",
+    "max_tracking_final",
+)
+"""The ``[expect]`` bounds on the league's metrics (judged on the loop's own figures)."""
+# [[reference.segment]]: the keys of each profile, all required.
+_PROFILE_KEYS = {
+    "step": ("value", "at_s"),
+    "ramp": ("rate", "from_s", "to_s"),
+    "min_jerk": ("value", "from_s", "duration_s"),
 }
 # [motor]: toml key -> (field, lowest, highest, unit); the range is physical, as the plant's.
 _MOTOR = {
@@ -471,6 +523,7 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
         "estimator",
         "motor",
         "world",
+        "reference",
     )
     rd.known(raw, "", top_keys)
     stem = Path(source).stem
@@ -624,6 +677,11 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
         v = rd.number(ex, k, "expect.", None, positive=True)
         if v is not None:
             evals[f] = v * s
+    reference = _parse_reference(rd, raw.get("reference"), duration)
+    if reference is None:
+        for k in ("max_tracking_rms", "max_tracking_final"):
+            if k in ex:
+                raise rd.fail(f"expect.{k}", "needs a [reference] table to track")
     expect = Expect(inside_rho1=inside, **evals)
     motor = _parse_motor(rd, raw.get("motor"), plant)
     sensing = _parse_sensing(rd, raw, timestep)
@@ -648,7 +706,65 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
         **sensing,
         motor=motor,
         world=world,
+        reference=reference,
     )
+
+
+def _parse_reference(rd: _Reader, raw: Any, duration: float) -> Reference | None:
+    """``[reference]``: ``kind`` and its ``[[reference.segment]]`` profiles (summed)."""
+    if raw is None:
+        return None
+    t = rd.table(raw, "reference")
+    rd.known(t, "reference.", ("kind", "segment"))
+    kind = rd.string(t, "kind", "reference.", "")
+    if kind not in REFERENCE_KINDS:
+        raise rd.fail(
+            "reference.kind", f"must be one of {', '.join(REFERENCE_KINDS)}, got {kind!r}"
+        )
+    entries = t.get("segment")
+    if not isinstance(entries, list) or not entries:
+        raise rd.fail(
+            "reference.segment", "must be a non-empty array of tables ([[reference.segment]])"
+        )
+    if len(entries) > MAX_SEGMENTS:
+        raise rd.fail("reference.segment", f"at most {MAX_SEGMENTS} segments, got {len(entries)}")
+    return Reference(kind, tuple(_segment(rd, e, i, duration) for i, e in enumerate(entries)))
+
+
+def _segment(rd: _Reader, raw: Any, i: int, duration: float) -> Segment:
+    prefix = f"reference.segment.{i}."
+    e = rd.table(raw, f"reference.segment.{i}")
+    profile = rd.string(e, "profile", prefix, "")
+    if profile not in PROFILES:
+        raise rd.fail(f"{prefix}profile", f"must be one of {', '.join(PROFILES)}, got {profile!r}")
+    keys = _PROFILE_KEYS[profile]
+    rd.known(e, prefix, ("profile", *keys))
+    for k in keys:
+        if k not in e:
+            raise rd.fail(f"{prefix}{k}", f"is required for profile {profile!r}")
+    v = {k: rd.num(e, k, prefix, 0.0) for k in keys}
+    start_key = "at_s" if profile == "step" else "from_s"
+    start = v[start_key]
+    if not 0.0 <= start < duration:
+        raise rd.fail(
+            f"{prefix}{start_key}", f"must be in [0, duration_s = {duration!r}), got {start!r}"
+        )
+    if profile == "step":
+        return Segment(profile, value=v["value"], start=start, end=start)
+    if profile == "ramp":
+        if not v["to_s"] > start:
+            raise rd.fail(f"{prefix}to_s", f"must be > from_s = {start!r}, got {v['to_s']!r}")
+        return Segment(profile, rate=v["rate"], start=start, end=v["to_s"])
+    if not v["duration_s"] > 0.0:
+        raise rd.fail(f"{prefix}duration_s", f"must be > 0, got {v['duration_s']!r}")
+    return Segment(profile, value=v["value"], start=start, end=start + v["duration_s"])
+
+
+def _reference_of(d: dict[str, Any]) -> Reference | None:
+    raw = d.get("reference")
+    if raw is None:
+        return None
+    return Reference(raw["kind"], tuple(Segment(**s) for s in raw["segments"]))
 
 
 # ---------------------------------------------------------------- sensing and estimation
@@ -1275,6 +1391,7 @@ def from_resolved(resolved: dict[str, Any], *, source: str = "<log>", text: str 
             **_sensing_of(d),
             motor=MotorParams(**d.get("motor", {})),
             world=_world_of(d),
+            reference=_reference_of(d),
         )
     except (KeyError, TypeError, ValueError) as exc:
         raise ScenarioError(

@@ -10,8 +10,10 @@ import mujoco
 import numpy as np
 
 from segway_mj.controllers import CompiledLaw, Controller, catalog, load_controller_class
+from segway_mj.controllers.base import accepts_reference
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.controllers.ppc import rho
+from segway_mj.controllers.reference import wheel_reference
 from segway_mj.evaluate import judge, summarize
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
@@ -366,6 +368,10 @@ class _Run:
         estimated = self.pipeline.estimator.kind != 0 or self.is3d
         is3d = self.is3d
         estimate = self._estimate
+        # The scenario's reference, for a controller that asks for it (computed as the
+        # compiled step computes it for the log: the same numbers).
+        ref_region = kn.stage_region(ws, kn.REFERENCE).copy()
+        tracks = accepts_reference(controller)
 
         def decide(refresh: int) -> None:
             """The Python controller's torque for the control step at the current state."""
@@ -377,9 +383,10 @@ class _Run:
                 return
             t = k * dt
             s = estimate(k, t, refresh) if estimated else None
+            s = [th, v[1], th + q[2], v[1] + v[2]] if s is None else s
             try:
-                if s is None:
-                    u = controller(t, th, v[1], th + q[2], v[1] + v[2])
+                if tracks:
+                    u = controller(t, *s, reference=wheel_reference(ref_region, t))
                 else:
                     u = controller(t, *s)
             except Exception as exc:

@@ -37,6 +37,11 @@ class Controller(Protocol):
 
     Returns the commanded torque between body and wheel, N·m (+ on the wheel).
 
+    A ``__call__`` that also declares a keyword ``reference`` (or ``**kwargs``) is given
+    the scenario's ``[reference]`` at each call, as ``reference=(wheel_angle_ref,
+    wheel_rate_ref)`` in rad and rad/s (x_r/r, v_r/r: the set point of ``wheel_angle`` and
+    ``wheel_rate``; (0, 0) without a reference). One that does not is called as before.
+
     Optional members, used for logging when present:
 
     - ``internal_names: tuple[str, ...]`` and ``internal_values() -> tuple``: the law's
@@ -64,7 +69,8 @@ class CompiledLaw:
     arithmetic (``math`` functions, no Python objects):
 
     - ``t``: time since the start of the run, s (float);
-    - ``s``: float64[4], (θ, θ', θw, θw') as in :class:`Controller`;
+    - ``s``: float64[6], (θ, θ', θw, θw') as in :class:`Controller`, then the reference
+      (θw_r, θw'_r) (zeros without one): a law with an outer loop tracks it;
     - ``mem``: float64[len(memory)], the law's memory: read it, then overwrite it with the
       memory after this control period (integrated states, first-event times, ...);
     - ``p``: float64[len(params)], the law's parameters (never written);
@@ -82,6 +88,19 @@ class CompiledLaw:
     internal_names: tuple[str, ...] = ()
     events: Callable[[np.ndarray], list[tuple[float, str, str]]] | None = None
     sign_changes_of: str = ""
+
+
+def accepts_reference(controller: Any) -> bool:
+    """Whether ``controller``'s ``__call__`` takes the ``reference`` keyword."""
+    try:
+        params = inspect.signature(controller).parameters.values()
+    except (TypeError, ValueError):  # a builtin without a signature: called as before
+        return False
+    return any(
+        p.kind is p.VAR_KEYWORD
+        or (p.name == "reference" and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD))
+        for p in params
+    )
 
 
 class ControllerLoadError(ValueError):

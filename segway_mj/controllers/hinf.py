@@ -21,7 +21,7 @@ import numpy as np
 
 from segway_mj.controllers.design import hinf_gain
 from segway_mj.controllers.law import LawController, check_gains
-from segway_mj.controllers.lqr import LQR_RANGES, LQRWeights, lqr_step
+from segway_mj.controllers.lqr import LQR_RANGES, LQRWeights, regulator_step
 
 HINF_RANGES = {**LQR_RANGES, "gamma_factor": (1.0 + 1e-6, 1e6)}
 
@@ -47,9 +47,10 @@ class HInfWeights:
 
 
 class HInf(LawController):
-    """τ = −K·(θ, θ', θw, θw') with the H∞ gain of the module docstring."""
+    """τ = −K·(θ, θ', θw, θw') with the H∞ gain of the module docstring (no outer loop: a
+    reference is ignored)."""
 
-    step = lqr_step
+    step = regulator_step
 
     def __init__(self, K: np.ndarray, gamma: float = float("nan"), gamma_min: float = float("nan")):
         K = np.asarray(K, dtype=float).reshape(-1)

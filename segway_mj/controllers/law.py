@@ -53,16 +53,24 @@ class LawController:
         self._p = self.params(self.control_period)
         self._mem = self.memory0()
         self._out = np.full(len(self.internal_names), np.nan)
-        self._s = np.zeros(4)
+        self._s = np.zeros(6)
         self._called = False
 
     def __call__(
-        self, t: Any, theta: Any, theta_dot: Any, wheel_angle: Any, wheel_rate: Any
+        self,
+        t: Any,
+        theta: Any,
+        theta_dot: Any,
+        wheel_angle: Any,
+        wheel_rate: Any,
+        *,
+        reference: tuple[float, float] = (0.0, 0.0),
     ) -> float:
         if not hasattr(self, "_p"):
             raise RuntimeError(f"{type(self).__name__} called before reset()")
         s = self._s
         s[0], s[1], s[2], s[3] = theta, theta_dot, wheel_angle, wheel_rate
+        s[4], s[5] = reference
         self._called = True
         return float(type(self).step.py_func(float(t), s, self._mem, self._p, self._out))
 

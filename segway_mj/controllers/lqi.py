@@ -3,8 +3,9 @@ r"""LQR with integral action on position (LQI): the Segway returns to where it s
 The plant is augmented with $\xi_{k+1} = \xi_k + h\,\theta_{w,k}$ (the integral of the wheel
 angle, so of the position $x = r\theta_w$), and the LQR of the augmented plant gives
 $\tau_k = -K s_k - k_i \xi_k$ (Franklin, Powell & Workman, *Digital Control of Dynamic
-Systems*, 3rd ed., §8.5). Designed, like the LQR, on MuJoCo's linearization of the design
-plant over one control period.
+Systems*, 3rd ed., §8.5); with a reference, the wheel's errors from it stand for
+$\theta_w$ and $\dot\theta_w$ in $s_k$ and in $\xi$. Designed, like the LQR, on MuJoCo's
+linearization of the design plant over one control period.
 """
 
 from __future__ import annotations
@@ -46,12 +47,13 @@ class LQIWeights:
 
 @njit(cache=True, nogil=True)
 def lqi_step(t, s, mem, p, out):
-    """τ = −K·s − k_i·ξ, then ξ += h·θw; ``p`` = (K (4), k_i, h), ``mem`` = (ξ,),
-    ``out`` = (xi,)."""
+    """τ = −K·(θ, θ', θw − θw_r, θw' − θw'_r) − k_i·ξ, then ξ += h·(θw − θw_r); ``p`` =
+    (K (4), k_i, h), ``mem`` = (ξ,), ``out`` = (xi,); the reference is ``s[4:6]``."""
     xi = mem[0]
     out[0] = xi
-    tau = -(p[0] * s[0] + p[1] * s[1] + p[2] * s[2] + p[3] * s[3] + p[4] * xi)
-    mem[0] = xi + p[5] * s[2]
+    e = s[2] - s[4]
+    tau = -(p[0] * s[0] + p[1] * s[1] + p[2] * e + p[3] * (s[3] - s[5]) + p[4] * xi)
+    mem[0] = xi + p[5] * e
     return tau
 
 

@@ -78,12 +78,21 @@ def dlqr(
 
 @njit(cache=True, nogil=True)
 def lqr_step(t, s, mem, p, out):
-    """τ = −K·s with K = ``p`` (the :class:`~segway_mj.controllers.base.CompiledLaw` form)."""
+    """τ = −K·(θ, θ', θw − θw_r, θw' − θw'_r) with K = ``p`` (the
+    :class:`~segway_mj.controllers.base.CompiledLaw` form; the reference is ``s[4:6]``)."""
+    return -(p[0] * s[0] + p[1] * s[1] + p[2] * (s[2] - s[4]) + p[3] * (s[3] - s[5]))
+
+
+@njit(cache=True, nogil=True)
+def regulator_step(t, s, mem, p, out):
+    """τ = −K·s with K = ``p``: a state feedback that regulates to upright at rest and
+    ignores any reference (the H∞ design's)."""
     return -(p[0] * s[0] + p[1] * s[1] + p[2] * s[2] + p[3] * s[3])
 
 
 class LQR:
-    """τ = −K·(θ, θ', θw, θw'); on floats (and on numpy arrays of a batch alike)."""
+    """τ = −K·(θ, θ', θw − θw_r, θw' − θw'_r); on floats (and on numpy arrays of a batch
+    alike). The reference (θw_r, θw'_r) is the scenario's ``[reference]``, (0, 0) without."""
 
     def __init__(self, K: np.ndarray) -> None:
         """``K``: the 4 gains, shape (4,) or (1, 4)."""
@@ -106,7 +115,20 @@ class LQR:
         """Stateless: the gain was designed for the control period already."""
 
     def __call__(
-        self, t: Any, theta: Any, theta_dot: Any, wheel_angle: Any, wheel_rate: Any
+        self,
+        t: Any,
+        theta: Any,
+        theta_dot: Any,
+        wheel_angle: Any,
+        wheel_rate: Any,
+        *,
+        reference: tuple[float, float] = (0.0, 0.0),
     ) -> Any:
         k0, k1, k2, k3 = self._k
-        return -(k0 * theta + k1 * theta_dot + k2 * wheel_angle + k3 * wheel_rate)
+        angle_ref, rate_ref = reference
+        return -(
+            k0 * theta
+            + k1 * theta_dot
+            + k2 * (wheel_angle - angle_ref)
+            + k3 * (wheel_rate - rate_ref)
+        )

@@ -124,9 +124,20 @@ class MPC:
         self._called = False
 
     def __call__(
-        self, t: Any, theta: Any, theta_dot: Any, wheel_angle: Any, wheel_rate: Any
+        self,
+        t: Any,
+        theta: Any,
+        theta_dot: Any,
+        wheel_angle: Any,
+        wheel_rate: Any,
+        *,
+        reference: tuple[float, float] = (0.0, 0.0),
     ) -> float:
-        s0 = np.array([theta, theta_dot, wheel_angle, wheel_rate], dtype=float)
+        # Tracking: the QP regulates the wheel's errors from the reference (θw_r, θw'_r).
+        angle_ref, rate_ref = reference
+        s0 = np.array(
+            [theta, theta_dot, wheel_angle - angle_ref, wheel_rate - rate_ref], dtype=float
+        )
         self._solver.update(q=self._F @ s0)
         res = self._solver.solve(raise_error=False)
         U = res.x

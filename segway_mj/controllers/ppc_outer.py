@@ -6,7 +6,8 @@ reference,
 
 .. math::
 
-    \theta_r = \operatorname{clip}\big(-(k_v\dot\theta_w + k_x\theta_w),\ \pm\theta_{r,\max}\big),
+    \theta_r = \operatorname{clip}\big(-(k_v(\dot\theta_w - \dot\theta_{w,r})
+        + k_x(\theta_w - \theta_{w,r})),\ \pm\theta_{r,\max}\big),
     \qquad \bar\theta_r \mathrel{+}= \frac{h}{T}(\theta_r - \bar\theta_r),
 
 and the PPC law (:func:`segway_mj.controllers.ppc.ppc_step`, gains and envelope unchanged)
@@ -63,7 +64,7 @@ def ppc_outer_step(t, s, mem, p, out):
     """``p`` = (the PPC's 12 parameters, kx, kv, T, θr_max rad); ``mem`` = (the PPC's 6,
     filtered θr); ``out`` = (the PPC's 14 signals, theta_ref)."""
     kx, kv, tf, ref_max, h = p[12], p[13], p[14], p[15], p[11]
-    ref = -(kx * s[2] + kv * s[3])
+    ref = -(kx * (s[2] - s[4]) + kv * (s[3] - s[5]))  # the wheel's errors from the reference
     ref = -ref_max if ref < -ref_max else ref_max if ref > ref_max else ref
     filtered = mem[6]
     shifted = np.empty(4)

@@ -33,6 +33,7 @@ from segway_mj.actuation import motor as dc
 from segway_mj.controllers.base import LAW_SIGNATURE
 from segway_mj.controllers.lqr import lqr_step
 from segway_mj.controllers.ppc import ppc_step
+from segway_mj.controllers.reference import RADIUS, reference_at
 from segway_mj.native.mjapi import (
     CTRL,
     QPOS,
@@ -103,7 +104,21 @@ ESTIMATED_K = 63  # the physics step S4 was last estimated at (-1: none), the sa
 # The plant stage (its five slots as the others'): kind 0 the planar model, whose state
 # is read as it is; segway_mj.world.stage.PLANT3D the 3D model, reduced to the planar state.
 PLANT = 64
-HEADER = 69
+# The scripted reference (its five slots as the others'): kind 0 none, else its region is
+# segway_mj.controllers.reference's and its signals (x_ref, v_ref) are logged.
+REFERENCE = 69
+# The league's metrics, accumulated over the logged control steps (the rows of the log,
+# whether or not a row is kept): sums, peaks, the last values (see workspace.metrics).
+M_H = 74  # the control period, s
+M_X0, M_THETA0 = 75, 76  # the initial x (distances from it) and θ (overshoot: past 0)
+M_ROWS = 77  # control steps folded in
+M_ABS_THETA, M_SQ_THETA, M_SQ_TAU = 78, 79, 80  # Σ|θ|, Σθ², Στ²
+M_ENERGY, M_PEAK_POWER = 81, 82  # Σ|τ·ω̄| (ω̄ the mean over the period), max of it
+M_PREV_TAU, M_PREV_OMEGA = 83, 84  # the last row's τ and ω (its period's end is the next row)
+M_MAX_DISTANCE, M_PEAK_WHEEL_RATE, M_OVERSHOOT = 85, 86, 87
+M_LAST_K, M_V_LAST_OUT_K = 88, 89  # the last row's step, the last with |v| >= V_BAND (-1)
+M_ABS_TRACK, M_SQ_TRACK, M_LAST_TRACK = 90, 91, 92  # Σ|e|, Σe², |e| of the last row
+HEADER = 93
 
 ROW_FIXED = 8  # a logged row: step k, qpos (3), qvel (3), commanded torque; then OUT, SIG
 
@@ -116,6 +131,8 @@ FALL_ANGLE = math.pi / 2
 TORQUE_DIVERGED = 1e6
 # MuJoCo's mjMAXVAL: a state component past it makes mj_step warn and reset the data.
 MAX_STATE = 1e10
+# |v| below it counts as at rest for the speed's settle time (studies.metrics.V_BAND).
+V_BAND = 0.05
 
 
 @njit(cache=True, nogil=True)
@@ -345,7 +362,58 @@ def begin_step(m: Any, d: Any, ws: Any, refresh: int) -> int:
     if int(ws[COUNTDOWN]) != 0:
         return 0
     estimate(ws, k, st)
+    if ws[REFERENCE + KIND] != 0.0:
+        track(ws, k)
     return 1
+
+
+@njit(cache=True, nogil=True)
+def track(ws: Any, k: int) -> None:
+    """The reference at control step ``k``: logged (m, m/s) and handed to the law after
+    its state, in wheel coordinates (``s[4]``, ``s[5]`` = θw_r, θw'_r)."""
+    p = stage_region(ws, REFERENCE)
+    x, v = reference_at(p, k * ws[DT])
+    sig = stage_signals(ws, REFERENCE)
+    sig[0], sig[1] = x, v
+    s = int(ws[S4])
+    ws[s + 4], ws[s + 5] = x / p[RADIUS], v / p[RADIUS]
+
+
+@njit(cache=True, nogil=True)
+def score(ws: Any, k: int, st: Any, applied: float) -> None:
+    """Fold control step ``k`` (state ``st``, applied torque) into the league's metrics: the
+    very arithmetic studies.metrics does on the log's row of this step."""
+    theta = st[2]
+    ws[M_ABS_THETA] += abs(theta)
+    ws[M_SQ_THETA] += theta * theta
+    ws[M_SQ_TAU] += applied * applied
+    omega = (st[5] + st[6]) - st[5]  # the motor's shaft, as the log's wheel_rate - theta_dot
+    if ws[M_ROWS] > 0.0:
+        power = abs(ws[M_PREV_TAU] * (0.5 * (ws[M_PREV_OMEGA] + omega)))
+        ws[M_ENERGY] += power
+        if power > ws[M_PEAK_POWER]:
+            ws[M_PEAK_POWER] = power
+    ws[M_PREV_TAU], ws[M_PREV_OMEGA] = applied, omega
+    distance = abs(st[1] - ws[M_X0])
+    if distance > ws[M_MAX_DISTANCE]:
+        ws[M_MAX_DISTANCE] = distance
+    wheel_rate = abs(st[5] + st[6])
+    if wheel_rate > ws[M_PEAK_WHEEL_RATE]:
+        ws[M_PEAK_WHEEL_RATE] = wheel_rate
+    if ws[M_THETA0] != 0.0:
+        past = -math.copysign(1.0, ws[M_THETA0]) * theta
+        if past > ws[M_OVERSHOOT]:
+            ws[M_OVERSHOOT] = past
+    if not abs(st[4]) < V_BAND:
+        ws[M_V_LAST_OUT_K] = k
+    ws[M_LAST_K] = k
+    if ws[REFERENCE + KIND] != 0.0:
+        sig = stage_signals(ws, REFERENCE)
+        e = st[4] - sig[1] if stage_region(ws, REFERENCE)[0] == 2.0 else st[1] - sig[0]
+        ws[M_ABS_TRACK] += abs(e)
+        ws[M_SQ_TRACK] += e * e
+        ws[M_LAST_TRACK] = abs(e)
+    ws[M_ROWS] += 1.0
 
 
 @njit(cache=True, nogil=True)
@@ -367,7 +435,7 @@ def law_inputs(ws: Any) -> tuple[float, Any, Any, Any, Any]:
     """(t, s, mem, par, out) of the control step at hand: views into the workspace."""
     return (
         int(ws[K]) * ws[DT],
-        ws[int(ws[S4]) : int(ws[S4]) + 4],
+        ws[int(ws[S4]) : int(ws[S4]) + 6],
         ws[int(ws[MEM]) : int(ws[MEM]) + int(ws[N_MEM])],
         ws[int(ws[PAR]) : int(ws[PAR]) + int(ws[N_PAR])],
         ws[int(ws[OUT]) : int(ws[OUT]) + int(ws[N_OUT])],
@@ -403,6 +471,9 @@ def end_step(m: Any, d: Any, ws: Any, due: int, u: float) -> bool:
             applied = min(max(ws[U], -ws[TAU_MAX]), ws[TAU_MAX])
             if abs(applied) > ws[PEAK_TAU]:
                 ws[PEAK_TAU] = abs(applied)
+        else:
+            applied = stage_signals(ws, ACTUATION)[dc.TAU]
+        score(ws, k, st, applied)
         fi = int(ws[FLIP_INDEX])
         if fi >= 0:
             _count_sign(ws, ws[int(ws[OUT]) + fi])

@@ -70,6 +70,7 @@ class Pipeline:
     estimator: Stage = field(default_factory=Stage)
     actuation: Stage = field(default_factory=Stage)
     plant: Stage = field(default_factory=Stage)
+    reference: Stage = field(default_factory=Stage)
 
     @property
     def stages(self) -> tuple[tuple[int, Stage], ...]:
@@ -79,6 +80,7 @@ class Pipeline:
             (kn.SENSING, self.sensing),
             (kn.ESTIMATOR, self.estimator),
             (kn.ACTUATION, self.actuation),
+            (kn.REFERENCE, self.reference),  # last: the other stages' rows stay as they were
         )
 
     @property
@@ -108,7 +110,18 @@ def pipeline_for(scenario: Scenario, plant: Any = None) -> Pipeline:
         estimator=stages.estimator(scenario),
         actuation=actuation.actuation(scenario),  # off: the commanded torque is what ctrl gets
         plant=plant_stage,
+        reference=reference_stage(scenario),
     )
+
+
+def reference_stage(scenario: Scenario) -> Stage:
+    """The scenario's ``[reference]`` (off without one): evaluated at each control step."""
+    from segway_mj.controllers import reference as rf
+
+    if scenario.reference is None:
+        return Stage()
+    data = rf.region(scenario.reference, scenario.plant.r)
+    return Stage(kind=int(data[rf.KIND]), data=data, signals=rf.SIGNALS, units=rf.UNITS)
 
 
 def external(n_internals: int) -> CompiledLaw:
@@ -142,7 +155,7 @@ def build(
         "schedule": 4 * len(schedule),
         "xfrc": 6 * nbody,
         "state": 7,
-        "s4": 4,
+        "s4": 6,  # (θ, θ', θw, θw') and the reference (θw_r, θw'_r): the law's input
         "mem": n_mem,
         "par": n_par,
         "out": n_out,
@@ -191,6 +204,9 @@ def build(
         ws[base + kn.SIGNALS], ws[base + kn.N_SIGNALS] = at, len(stage.signals)
         at += len(stage.signals)
     ws[kn.SENSED_K] = ws[kn.ESTIMATED_K] = -1.0
+    ws[kn.M_H] = scenario.control_period
+    ws[kn.M_X0], ws[kn.M_THETA0] = scenario.initial.x, scenario.initial.theta
+    ws[kn.M_LAST_K] = ws[kn.M_V_LAST_OUT_K] = -1.0
     if pipeline.sensing.kind != 0:
         if data is None:
             raise ValueError("sensing is on: workspace.build needs the run's MjData")
@@ -230,6 +246,7 @@ def stats(ws: np.ndarray, *, ended_early: bool = False) -> RunStats:
     else:
         settle = (last + 1) * dt if last >= 0 else 0.0
     return RunStats(
+        metrics=metrics(ws, completed=not stopped),
         steps=steps,
         duration=steps * dt,
         max_theta_over_rho1=float(ws[kn.MAX_RATIO]),
@@ -242,3 +259,51 @@ def stats(ws: np.ndarray, *, ended_early: bool = False) -> RunStats:
         final_v=float(ws[kn.FINAL_V]),
         final_theta=float(ws[kn.FINAL_THETA]),
     )
+
+
+NATIVE_METRICS = (
+    "iae",
+    "ise",
+    "rms_tau",
+    "mech_energy",
+    "peak_motor_power",
+    "max_distance",
+    "overshoot",
+    "v_settle_time",
+    "peak_wheel_rate",
+    "tracking_iae",
+    "tracking_rms",
+    "tracking_final",
+)
+"""The league's metrics the compiled loop accumulates (studies.metrics defines each one)."""
+
+
+def metrics(ws: np.ndarray, *, completed: bool = True) -> dict[str, float]:
+    """The :data:`NATIVE_METRICS` of the control steps folded in so far (NaN: none yet, or
+    no reference for the tracking ones; ``completed`` False: the run has no settle time)."""
+    n = int(ws[kn.M_ROWS])
+    if n == 0:
+        return dict.fromkeys(NATIVE_METRICS, math.nan)
+    h = float(ws[kn.M_H])
+    last_power = abs(ws[kn.M_PREV_TAU] * ws[kn.M_PREV_OMEGA])  # the last row's own ω
+    last, out_k = int(ws[kn.M_LAST_K]), int(ws[kn.M_V_LAST_OUT_K])
+    if not completed or out_k == last:
+        v_settle = math.inf
+    else:
+        v_settle = float(out_k * ws[kn.DT] + h) if out_k >= 0 else 0.0
+    tracked = ws[kn.REFERENCE + kn.KIND] != 0.0
+    nan = math.nan
+    return {
+        "iae": float(ws[kn.M_ABS_THETA] * h),
+        "ise": float(ws[kn.M_SQ_THETA] * h),
+        "rms_tau": math.sqrt(ws[kn.M_SQ_TAU] / n),
+        "mech_energy": float((ws[kn.M_ENERGY] + last_power) * h),
+        "peak_motor_power": float(max(ws[kn.M_PEAK_POWER], last_power)),
+        "max_distance": float(ws[kn.M_MAX_DISTANCE]),
+        "overshoot": float(ws[kn.M_OVERSHOOT]) if ws[kn.M_THETA0] != 0.0 else nan,
+        "v_settle_time": v_settle,
+        "peak_wheel_rate": float(ws[kn.M_PEAK_WHEEL_RATE]),
+        "tracking_iae": float(ws[kn.M_ABS_TRACK] * h) if tracked else nan,
+        "tracking_rms": math.sqrt(ws[kn.M_SQ_TRACK] / n) if tracked else nan,
+        "tracking_final": float(ws[kn.M_LAST_TRACK]) if tracked else nan,
+    }

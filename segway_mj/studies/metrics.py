@@ -31,7 +31,13 @@ class Metrics:
     peak_motor_power W: max |τ·ω|. max_distance m: max |x − x(0)|; final_distance m:
     |x − x(0)| at the end; final_speed m/s: |v| at the end; x_settle_time, v_settle_time s:
     from when x stays within 5 cm of where it ends, |v| below 0.05 m/s. peak_wheel_rate
-    rad/s: max |θw'|.
+    rad/s: max |θw'|. tracking_iae, tracking_rms, tracking_final: ∫|e| dt, the RMS of e
+    and |e| at the last control step, e the error from the scenario's ``[reference]``
+    (x − x_r in m, or v − v_r in m/s for a speed reference; NaN without a reference).
+
+    Every figure but ``x_settle_time`` (which needs the final x first) is also accumulated
+    by the compiled loop (:data:`segway_mj.native.workspace.NATIVE_METRICS`, in
+    ``RunStats.metrics``): ``[expect]`` and sweeps use those.
     """
 
     balanced: bool
@@ -50,6 +56,9 @@ class Metrics:
     x_settle_time: float
     v_settle_time: float
     peak_wheel_rate: float
+    tracking_iae: float = math.nan
+    tracking_rms: float = math.nan
+    tracking_final: float = math.nan
 
     def as_dict(self) -> dict[str, float | bool]:
         return asdict(self)
@@ -111,4 +120,19 @@ def metrics(run: RunResult) -> Metrics:
         x_settle_time=_settle(t, np.abs(x - x[-1]) >= X_BAND, h) if completed else math.inf,
         v_settle_time=_settle(t, np.abs(v) >= V_BAND, h) if completed else math.inf,
         peak_wheel_rate=float(np.max(np.abs(log["wheel_rate"]))),
+        **tracking(run),
     )
+
+
+def tracking(run: RunResult) -> dict[str, float]:
+    """The tracking figures of :class:`Metrics` from the log (NaN without a reference)."""
+    ref = run.scenario.reference
+    if ref is None or "x_ref" not in run.log:
+        return dict.fromkeys(("tracking_iae", "tracking_rms", "tracking_final"), math.nan)
+    log = run.log
+    e = log["v"] - log["v_ref"] if ref.kind == "speed" else log["x"] - log["x_ref"]
+    return {
+        "tracking_iae": float(np.sum(np.abs(e)) * run.scenario.control_period),
+        "tracking_rms": float(np.sqrt(np.mean(e * e))),
+        "tracking_final": float(abs(e[-1])),
+    }
