@@ -3,9 +3,22 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 from segway_mj.result import STOP_KINDS, RunResult
+from segway_mj.scenario import Expect
+
+# [expect] bound on a league metric -> (the metric, how a failure names it, unit, digits).
+METRIC_BOUNDS = {
+    "max_iae": ("iae", "IAE of theta", "rad·s", 3),
+    "max_rms_tau": ("rms_tau", "RMS |tau|", "N·m", 1),
+    "max_distance": ("max_distance", "max distance", "m", 3),
+    "max_final_distance": ("final_distance", "final distance", "m", 3),
+    "max_mech_energy": ("mech_energy", "mechanical energy", "J", 1),
+    "max_tracking_rms": ("tracking_rms", "tracking RMS", "", 4),
+    "max_tracking_final": ("tracking_final", "final tracking error", "", 4),
+}
 
 
 @dataclass(frozen=True)
@@ -14,7 +27,9 @@ class Summary:
 
     ``settle_time`` is the end of the last physics step with |θ| ≥ the settle band
     (``inf`` if the run ended outside the band); ``max_theta_over_rho1`` the largest
-    |θ|/ρ1 over every physics step (≥ 1 means the envelope was left).
+    |θ|/ρ1 over every physics step (≥ 1 means the envelope was left); ``metrics`` the
+    league's figures the loop accumulated (:data:`segway_mj.native.workspace.NATIVE_METRICS`)
+    and ``final_distance`` (|x − x(0)| at the end).
     """
 
     status: str
@@ -29,6 +44,7 @@ class Summary:
     final_v: float
     final_zeta: float
     nussbaum_sign_changes: int
+    metrics: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -53,7 +69,29 @@ def summarize(run: RunResult) -> Summary:
         final_v=st.final_v,
         final_zeta=run.final_zeta,
         nussbaum_sign_changes=st.sign_changes,
+        metrics={**st.metrics, "final_distance": abs(st.final_x - run.scenario.initial.x)},
     )
+
+
+def metric_failures(metrics: Mapping[str, float], expect: Expect, unit: str = "") -> list[str]:
+    """The ``[expect]`` bounds on league metrics that ``metrics`` misses (a figure absent or
+    NaN misses its bound: it was not measured). ``unit``: the tracking error's (m, m/s)."""
+    failures = []
+    for bound, (key, label, own_unit, digits) in METRIC_BOUNDS.items():
+        limit = getattr(expect, bound)
+        if limit is None:
+            continue
+        value = float(metrics.get(key, math.nan))
+        u = f" {own_unit or unit}" if own_unit or unit else ""
+        if not value <= limit:
+            shown = "not measured" if math.isnan(value) else f"{value:.{digits}f}{u}"
+            failures.append(f"{label} {shown} > {limit:.{digits}f}{u}")
+    return failures
+
+
+def tracking_unit(run_reference_kind: str | None) -> str:
+    """The tracking error's unit: m for a position reference, m/s for a speed one."""
+    return "m/s" if run_reference_kind == "speed" else "m"
 
 
 def judge(run: RunResult, summary: Summary | None = None) -> Verdict:
@@ -91,4 +129,6 @@ def judge(run: RunResult, summary: Summary | None = None) -> Verdict:
         )
     if ex.max_final_abs_v is not None and not abs(s.final_v) <= ex.max_final_abs_v:
         failures.append(f"final |v| {abs(s.final_v):.3f} m/s > {ex.max_final_abs_v:.3f} m/s")
+    ref = run.scenario.reference
+    failures += metric_failures(s.metrics, ex, tracking_unit(ref.kind if ref else None))
     return Verdict(passed=not failures, failures=tuple(failures))

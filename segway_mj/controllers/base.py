@@ -69,8 +69,9 @@ class CompiledLaw:
     arithmetic (``math`` functions, no Python objects):
 
     - ``t``: time since the start of the run, s (float);
-    - ``s``: float64[6], (θ, θ', θw, θw') as in :class:`Controller`, then the reference
-      (θw_r, θw'_r) (zeros without one): a law with an outer loop tracks it;
+    - ``s``: float64[4], (θ, θ', θw, θw') as in :class:`Controller` (with
+      ``tracks_reference``, θw and θw' minus the scenario's reference θw_r, θw'_r: the law
+      then regulates the wheel's errors from it, and tracks it);
     - ``mem``: float64[len(memory)], the law's memory: read it, then overwrite it with the
       memory after this control period (integrated states, first-event times, ...);
     - ``p``: float64[len(params)], the law's parameters (never written);
@@ -79,7 +80,8 @@ class CompiledLaw:
 
     ``memory`` is the initial memory (copied per run); ``events(final_memory)`` lists
     (t, kind, detail) the law recorded; ``sign_changes_of`` names an internal signal whose
-    sign changes are counted (the PPC's Nussbaum gain), or is empty.
+    sign changes are counted (the PPC's Nussbaum gain), or is empty; ``tracks_reference``
+    says the law follows a ``[reference]`` (its outer loop's set point), as above.
     """
 
     step: Any
@@ -88,6 +90,7 @@ class CompiledLaw:
     internal_names: tuple[str, ...] = ()
     events: Callable[[np.ndarray], list[tuple[float, str, str]]] | None = None
     sign_changes_of: str = ""
+    tracks_reference: bool = False
 
 
 def accepts_reference(controller: Any) -> bool:

@@ -21,7 +21,7 @@ import numpy as np
 
 from segway_mj.controllers.design import hinf_gain
 from segway_mj.controllers.law import LawController, check_gains
-from segway_mj.controllers.lqr import LQR_RANGES, LQRWeights, regulator_step
+from segway_mj.controllers.lqr import LQR_RANGES, LQRWeights, lqr_step
 
 HINF_RANGES = {**LQR_RANGES, "gamma_factor": (1.0 + 1e-6, 1e6)}
 
@@ -50,7 +50,7 @@ class HInf(LawController):
     """τ = −K·(θ, θ', θw, θw') with the H∞ gain of the module docstring (no outer loop: a
     reference is ignored)."""
 
-    step = regulator_step
+    step = lqr_step
 
     def __init__(self, K: np.ndarray, gamma: float = float("nan"), gamma_min: float = float("nan")):
         K = np.asarray(K, dtype=float).reshape(-1)

@@ -39,6 +39,7 @@ class LawController:
 
     step: Any = None
     internal_names: tuple[str, ...] = ()
+    tracks_reference = False  # True: the law has an outer loop that follows a [reference]
 
     def params(self, control_period: float) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -53,7 +54,7 @@ class LawController:
         self._p = self.params(self.control_period)
         self._mem = self.memory0()
         self._out = np.full(len(self.internal_names), np.nan)
-        self._s = np.zeros(6)
+        self._s = np.zeros(4)
         self._called = False
 
     def __call__(
@@ -69,8 +70,9 @@ class LawController:
         if not hasattr(self, "_p"):
             raise RuntimeError(f"{type(self).__name__} called before reset()")
         s = self._s
+        if self.tracks_reference:  # the wheel's errors from it, as the compiled step's
+            wheel_angle, wheel_rate = wheel_angle - reference[0], wheel_rate - reference[1]
         s[0], s[1], s[2], s[3] = theta, theta_dot, wheel_angle, wheel_rate
-        s[4], s[5] = reference
         self._called = True
         return float(type(self).step.py_func(float(t), s, self._mem, self._p, self._out))
 
@@ -82,6 +84,7 @@ class LawController:
             params=self._p.copy(),
             memory=self.memory0(),
             internal_names=tuple(self.internal_names),
+            tracks_reference=self.tracks_reference,
         )
 
     def internal_values(self) -> tuple[float, ...]:

@@ -47,13 +47,12 @@ class LQIWeights:
 
 @njit(cache=True, nogil=True)
 def lqi_step(t, s, mem, p, out):
-    """τ = −K·(θ, θ', θw − θw_r, θw' − θw'_r) − k_i·ξ, then ξ += h·(θw − θw_r); ``p`` =
-    (K (4), k_i, h), ``mem`` = (ξ,), ``out`` = (xi,); the reference is ``s[4:6]``."""
+    """τ = −K·s − k_i·ξ, then ξ += h·θw; ``p`` = (K (4), k_i, h), ``mem`` = (ξ,),
+    ``out`` = (xi,)."""
     xi = mem[0]
     out[0] = xi
-    e = s[2] - s[4]
-    tau = -(p[0] * s[0] + p[1] * s[1] + p[2] * e + p[3] * (s[3] - s[5]) + p[4] * xi)
-    mem[0] = xi + p[5] * e
+    tau = -(p[0] * s[0] + p[1] * s[1] + p[2] * s[2] + p[3] * s[3] + p[4] * xi)
+    mem[0] = xi + p[5] * s[2]
     return tau
 
 
@@ -62,6 +61,7 @@ class LQI(LawController):
 
     step = lqi_step
     internal_names = ("xi",)
+    tracks_reference = True
 
     def __init__(self, K: Any, control_period: float) -> None:
         K = np.asarray(K, dtype=float).reshape(-1)

@@ -78,15 +78,7 @@ def dlqr(
 
 @njit(cache=True, nogil=True)
 def lqr_step(t, s, mem, p, out):
-    """τ = −K·(θ, θ', θw − θw_r, θw' − θw'_r) with K = ``p`` (the
-    :class:`~segway_mj.controllers.base.CompiledLaw` form; the reference is ``s[4:6]``)."""
-    return -(p[0] * s[0] + p[1] * s[1] + p[2] * (s[2] - s[4]) + p[3] * (s[3] - s[5]))
-
-
-@njit(cache=True, nogil=True)
-def regulator_step(t, s, mem, p, out):
-    """τ = −K·s with K = ``p``: a state feedback that regulates to upright at rest and
-    ignores any reference (the H∞ design's)."""
+    """τ = −K·s with K = ``p`` (the :class:`~segway_mj.controllers.base.CompiledLaw` form)."""
     return -(p[0] * s[0] + p[1] * s[1] + p[2] * s[2] + p[3] * s[3])
 
 
@@ -103,7 +95,7 @@ class LQR:
         self._k = [float(k) for k in K]
 
     def compiled(self) -> CompiledLaw:
-        return CompiledLaw(step=lqr_step, params=self.K.copy())
+        return CompiledLaw(step=lqr_step, params=self.K.copy(), tracks_reference=True)
 
     @classmethod
     def design(cls, A: np.ndarray, B: np.ndarray, weights: LQRWeights | None = None) -> LQR:
@@ -125,10 +117,6 @@ class LQR:
         reference: tuple[float, float] = (0.0, 0.0),
     ) -> Any:
         k0, k1, k2, k3 = self._k
-        angle_ref, rate_ref = reference
-        return -(
-            k0 * theta
-            + k1 * theta_dot
-            + k2 * (wheel_angle - angle_ref)
-            + k3 * (wheel_rate - rate_ref)
-        )
+        # The wheel's errors from the reference, as the compiled step is given them.
+        wheel_angle, wheel_rate = wheel_angle - reference[0], wheel_rate - reference[1]
+        return -(k0 * theta + k1 * theta_dot + k2 * wheel_angle + k3 * wheel_rate)

@@ -9,8 +9,8 @@ speed: its integral is the angle, so the Segway stops where it started),
         + k_x(\theta_w - \theta_{w,r})),\ \pm\theta_{r,\max}\big),
 
 with $(\theta_{w,r}, \dot\theta_{w,r})$ the scenario's reference in wheel coordinates
-(:mod:`segway_mj.controllers.reference`; zero without one), and the inner loop drives the
-tilt to it,
+(:mod:`segway_mj.controllers.reference`; zero without one: the law's input ``s[2:4]`` is
+the wheel's error from it), and the inner loop drives the tilt to it,
 $\tau = k_p(\theta - \theta_r) + k_i\!\int(\theta - \theta_r)\,dt + k_d\dot\theta$
 (the integral by forward Euler once per control period). Leaning toward $-x$ is what
 accelerates the Segway toward $-x$, hence the outer loop's sign.
@@ -60,10 +60,9 @@ class PIDGains:
 @njit(cache=True, nogil=True)
 def pid_step(t, s, mem, p, out):
     """``p`` = (kp, ki, kd, kv, kx, θr_max rad, h); ``mem`` = (∫(θ − θr),);
-    ``out`` = (theta_ref, error, integral). The outer loop acts on the wheel's errors from
-    the reference ``s[4:6]``."""
+    ``out`` = (theta_ref, error, integral)."""
     kp, ki, kd, kv, kx, ref_max, h = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
-    ref = -(kv * (s[3] - s[5]) + kx * (s[2] - s[4]))
+    ref = -(kv * s[3] + kx * s[2])
     ref = -ref_max if ref < -ref_max else ref_max if ref > ref_max else ref
     e = s[0] - ref
     integral = mem[0]
@@ -77,6 +76,7 @@ class PID(LawController):
 
     step = pid_step
     internal_names = ("theta_ref", "error", "integral")
+    tracks_reference = True
 
     def __init__(self, gains: PIDGains | None = None, **overrides: float) -> None:
         base = gains or PIDGains()

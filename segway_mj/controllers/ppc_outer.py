@@ -10,7 +10,10 @@ reference,
         + k_x(\theta_w - \theta_{w,r})),\ \pm\theta_{r,\max}\big),
     \qquad \bar\theta_r \mathrel{+}= \frac{h}{T}(\theta_r - \bar\theta_r),
 
-and the PPC law (:func:`segway_mj.controllers.ppc.ppc_step`, gains and envelope unchanged)
+with $(\theta_{w,r}, \dot\theta_{w,r})$ the scenario's reference in wheel coordinates (zero
+without one: the law's input ``s[2:4]`` is the wheel's error from it, which the PPC's
+$\tanh(\dot\theta_w)$ then sees too), and the PPC law
+(:func:`segway_mj.controllers.ppc.ppc_step`, gains and envelope unchanged)
 sees $\theta - \bar\theta_r$ as its tilt. The reference is low-pass filtered (time constant
 $T$) so it moves far slower than the PPC's envelope; the envelope the run is held to is
 still the one on θ itself. Model-free like the paper's law: no plant parameter enters.
@@ -64,7 +67,7 @@ def ppc_outer_step(t, s, mem, p, out):
     """``p`` = (the PPC's 12 parameters, kx, kv, T, θr_max rad); ``mem`` = (the PPC's 6,
     filtered θr); ``out`` = (the PPC's 14 signals, theta_ref)."""
     kx, kv, tf, ref_max, h = p[12], p[13], p[14], p[15], p[11]
-    ref = -(kx * (s[2] - s[4]) + kv * (s[3] - s[5]))  # the wheel's errors from the reference
+    ref = -(kx * s[2] + kv * s[3])
     ref = -ref_max if ref < -ref_max else ref_max if ref > ref_max else ref
     filtered = mem[6]
     shifted = np.empty(4)
@@ -80,6 +83,7 @@ class PPCOuter(LawController):
 
     step = ppc_outer_step
     internal_names = (*Signals._fields, "theta_ref")
+    tracks_reference = True
 
     def __init__(
         self, gains: PPCGains | None = None, outer: OuterGains | None = None, **overrides: float
@@ -110,6 +114,7 @@ class PPCOuter(LawController):
             internal_names=law.internal_names,
             events=lambda mem: ppc_events(mem[:MEMORY_SIZE]),
             sign_changes_of="nussbaum",
+            tracks_reference=True,
         )
 
     def events(self) -> list[tuple[float, str, str]]:

@@ -118,7 +118,8 @@ M_PREV_TAU, M_PREV_OMEGA = 83, 84  # the last row's τ and ω (its period's end 
 M_MAX_DISTANCE, M_PEAK_WHEEL_RATE, M_OVERSHOOT = 85, 86, 87
 M_LAST_K, M_V_LAST_OUT_K = 88, 89  # the last row's step, the last with |v| >= V_BAND (-1)
 M_ABS_TRACK, M_SQ_TRACK, M_LAST_TRACK = 90, 91, 92  # Σ|e|, Σe², |e| of the last row
-HEADER = 93
+TRACKS = 93  # 1: the law follows the reference (CompiledLaw.tracks_reference)
+HEADER = 94
 
 ROW_FIXED = 8  # a logged row: step k, qpos (3), qvel (3), commanded torque; then OUT, SIG
 
@@ -369,14 +370,17 @@ def begin_step(m: Any, d: Any, ws: Any, refresh: int) -> int:
 
 @njit(cache=True, nogil=True)
 def track(ws: Any, k: int) -> None:
-    """The reference at control step ``k``: logged (m, m/s) and handed to the law after
-    its state, in wheel coordinates (``s[4]``, ``s[5]`` = θw_r, θw'_r)."""
+    """The reference at control step ``k``, logged (m, m/s); a law that tracks it gets the
+    wheel's errors from it (θw − x_r/r, θw' − v_r/r) in place of θw, θw' (the estimate is
+    made: nothing reads S4 after the law)."""
     p = stage_region(ws, REFERENCE)
     x, v = reference_at(p, k * ws[DT])
     sig = stage_signals(ws, REFERENCE)
     sig[0], sig[1] = x, v
-    s = int(ws[S4])
-    ws[s + 4], ws[s + 5] = x / p[RADIUS], v / p[RADIUS]
+    if ws[TRACKS] != 0.0:
+        s = int(ws[S4])
+        ws[s + 2] = ws[s + 2] - x / p[RADIUS]
+        ws[s + 3] = ws[s + 3] - v / p[RADIUS]
 
 
 @njit(cache=True, nogil=True)
@@ -435,7 +439,7 @@ def law_inputs(ws: Any) -> tuple[float, Any, Any, Any, Any]:
     """(t, s, mem, par, out) of the control step at hand: views into the workspace."""
     return (
         int(ws[K]) * ws[DT],
-        ws[int(ws[S4]) : int(ws[S4]) + 6],
+        ws[int(ws[S4]) : int(ws[S4]) + 4],
         ws[int(ws[MEM]) : int(ws[MEM]) + int(ws[N_MEM])],
         ws[int(ws[PAR]) : int(ws[PAR]) + int(ws[N_PAR])],
         ws[int(ws[OUT]) : int(ws[OUT]) + int(ws[N_OUT])],

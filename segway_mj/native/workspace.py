@@ -155,7 +155,7 @@ def build(
         "schedule": 4 * len(schedule),
         "xfrc": 6 * nbody,
         "state": 7,
-        "s4": 6,  # (θ, θ', θw, θw') and the reference (θw_r, θw'_r): the law's input
+        "s4": 4,
         "mem": n_mem,
         "par": n_par,
         "out": n_out,
@@ -205,6 +205,7 @@ def build(
         at += len(stage.signals)
     ws[kn.SENSED_K] = ws[kn.ESTIMATED_K] = -1.0
     ws[kn.M_H] = scenario.control_period
+    ws[kn.TRACKS] = 1.0 if law.tracks_reference else 0.0
     ws[kn.M_X0], ws[kn.M_THETA0] = scenario.initial.x, scenario.initial.theta
     ws[kn.M_LAST_K] = ws[kn.M_V_LAST_OUT_K] = -1.0
     if pipeline.sensing.kind != 0:

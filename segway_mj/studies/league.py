@@ -33,9 +33,14 @@ DEFAULT_CONTROLLERS = tuple(LAWS)
 SCORE_DEFINITION = (
     "score = 100 × (share of runs balanced) / (1 + median cost of the balanced runs), "
     "cost = settle time / 1 s + IAE of θ / 1 rad·s + RMS torque / 100 N·m + "
-    "largest distance from the start / 1 m; balanced = completed, never outside ρ1, "
-    "final |θ| < 1° and final |v| < 0.05 m/s"
+    "largest distance from the start / 1 m (where the scenario scripts a [reference], the "
+    "motion is asked for: its RMS tracking error / 0.02 m, or / 0.02 m/s for a speed "
+    "reference, stands for the settle time and the distance); balanced = completed, never "
+    "outside ρ1, final |θ| < 1° and final |v| < 0.05 m/s"
 )
+# m (m/s): a tracking RMS this large costs as much as a 1 s settle; a law that ignores a
+# 1 m move (RMS about 0.7 m) then costs five times one that follows it with a 0.15 m lag.
+TRACKING_SCALE = 0.02
 
 
 @dataclass(frozen=True)
@@ -202,15 +207,23 @@ def cost(row: dict[str, Any]) -> float:
     """The per-run cost of :data:`SCORE_DEFINITION` (inf unless the run balanced)."""
     if not row.get("balanced"):
         return math.inf
-    return (
-        row["settle_time"] / 1.0
-        + row["iae"] / 1.0
-        + row["rms_tau"] / 100.0
-        + row["max_distance"] / 1.0
-    )
+    effort = row["iae"] / 1.0 + row["rms_tau"] / 100.0
+    tracking = row.get("tracking_rms")
+    if tracking is not None and math.isfinite(tracking):
+        return tracking / TRACKING_SCALE + effort
+    return row["settle_time"] / 1.0 + effort + row["max_distance"] / 1.0
 
 
-MEDIAN_COLUMNS = ("settle_time", "iae", "ise", "peak_tau", "rms_tau", "mech_energy", "max_distance")
+MEDIAN_COLUMNS = (
+    "settle_time",
+    "iae",
+    "ise",
+    "peak_tau",
+    "rms_tau",
+    "mech_energy",
+    "max_distance",
+    "tracking_rms",
+)
 
 
 def standings(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -233,7 +246,7 @@ def standings(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "score": 100.0 * share / (1.0 + med_cost) if ok else 0.0,
         }
         for col in MEDIAN_COLUMNS:
-            values = [r[col] for r in ok if math.isfinite(r[col])]
+            values = [r[col] for r in ok if r.get(col) is not None and math.isfinite(r[col])]
             entry[col] = statistics.median(values) if values else math.nan
         table.append(entry)
     table.sort(key=lambda e: (-e["score"], e["controller"]))
@@ -253,18 +266,24 @@ def winners(rows: Sequence[dict[str, Any]]) -> dict[str, str]:
 def markdown(suite: Suite, rows: Sequence[dict[str, Any]]) -> str:
     """The league table (sorted by score), its score's definition and the winners."""
     st = standings(rows)
+    # A suite that scripts references shows how closely each law followed them.
+    tracked = any(
+        r.get("tracking_rms") is not None and math.isfinite(r["tracking_rms"]) for r in rows
+    )
     lines = [
         f"League on suite `{suite.name}` ({len(suite.runs)} scenarios)",
         "",
         "| rank | controller | balanced | score | median settle (s) | median IAE (rad·s) "
-        "| median peak τ (N·m) | median RMS τ (N·m) | median distance (m) |",
-        "|---:|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| median peak τ (N·m) | median RMS τ (N·m) | median distance (m) |"
+        + (" median tracking RMS (m, m/s) |" if tracked else ""),
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if tracked else ""),
     ]
     for i, e in enumerate(st, 1):
         lines.append(
             f"| {i} | {e['controller']} | {e['balanced']}/{e['runs']} | {e['score']:.1f} "
             f"| {_f(e['settle_time'], 2)} | {_f(e['iae'], 3)} | {_f(e['peak_tau'], 0)} "
             f"| {_f(e['rms_tau'], 1)} | {_f(e['max_distance'], 2)} |"
+            + (f" {_f(e['tracking_rms'], 3)} |" if tracked else "")
         )
     lines += ["", SCORE_DEFINITION[0].upper() + SCORE_DEFINITION[1:] + ".", ""]
     lines.append(

@@ -36,6 +36,7 @@ from segway_mj.batch import (
     run_one,
     simulate_batch,
 )
+from segway_mj.evaluate import metric_failures
 from segway_mj.outputs import atomic_output, check_output
 from segway_mj.scenario import Expect, Scenario, ScenarioError
 
@@ -552,7 +553,19 @@ def row(
     out: dict[str, Any] = {"run_id": rid or run_id(sc)}
     out.update({k: v for k, v in zip(sweep.axes, point, strict=True)})
     out.update(asdict(s))
+    out.update(metric_columns(out, sc))
     out.update(expect_columns(out, sc.expect))
+    return out
+
+
+def metric_columns(r: dict[str, Any], sc: Scenario) -> dict[str, float]:
+    """The league's metrics a row carries as columns (NaN: not measured): those the compiled
+    loop accumulated (a summary's ``metrics``, when it carries them) and ``final_distance``."""
+    from segway_mj.native.workspace import NATIVE_METRICS
+
+    native = r.pop("metrics", None) or {}
+    out = {k: float(native.get(k, math.nan)) for k in NATIVE_METRICS}
+    out["final_distance"] = abs(r["final_x"] - sc.initial.x)
     return out
 
 
@@ -598,6 +611,7 @@ def expect_failures(s: RunSummary | Mapping[str, Any], expect: Expect) -> list[s
         )
     if expect.max_final_abs_v is not None and not abs(r["final_v"]) <= expect.max_final_abs_v:
         failures.append(f"final |v| {abs(r['final_v']):.3f} m/s > {expect.max_final_abs_v:.3f} m/s")
+    failures += metric_failures(r, expect)
     return failures
 
 
