@@ -740,8 +740,11 @@ def _segment(rd: _Reader, raw: Any, i: int, duration: float) -> Segment:
     keys = _PROFILE_KEYS[profile]
     rd.known(e, prefix, ("profile", *keys))
     for k in keys:
-        if k not in e:
-            raise rd.fail(f"{prefix}{k}", f"is required for profile {profile!r}")
+        if k not in e:  # not in the file: the line of its segment
+            line = rd._line_of(f"reference.segment.{i}")
+            raise ScenarioError(
+                rd.source, f"{prefix}{k}", f"is required for profile {profile!r}", line
+            )
     v = {k: rd.num(e, k, prefix, 0.0) for k in keys}
     start_key = "at_s" if profile == "step" else "from_s"
     start = v[start_key]

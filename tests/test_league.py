@@ -150,7 +150,10 @@ def test_a_stopped_league_resumes_without_losing_or_repeating_a_run(tmp_path):
     assert len(set(keys)) == 16
     by_key = {(r["controller"], r["scenario"]): r for r in final.to_pylist()}
     for r in first.to_pylist():  # what the stopped league kept is in the final table, as is
-        assert by_key[(r["controller"], r["scenario"])] == r
+        kept_row = by_key[(r["controller"], r["scenario"])]
+        assert kept_row.keys() == r.keys()
+        for k, v in r.items():  # NaN (no reference: no tracking error) equals NaN here
+            assert kept_row[k] == v or (v != v and kept_row[k] != kept_row[k]), k
 
 
 @pytest.mark.parametrize(
