@@ -19,7 +19,7 @@ from segway_mj.controllers.design import (
     sliding_surface,
 )
 from segway_mj.controllers.hinf import HInf, HInfWeights
-from segway_mj.controllers.lqi import LQI
+from segway_mj.controllers.lqi import LQI, LQIWeights
 from segway_mj.controllers.lqr import LQR, LQRWeights, dlqr
 from segway_mj.controllers.mpc import MPC, MPCSettings, prediction_model
 from segway_mj.controllers.mrac import MRAC
@@ -260,3 +260,17 @@ def test_mpc_keeps_its_torque_limit_and_is_the_lqr_where_the_limit_is_inactive()
 def test_bad_gains_are_refused(make: Any) -> None:
     with pytest.raises(ValueError):
         make()
+
+
+@pytest.mark.parametrize("cls", [LQIWeights, HInfWeights, MPCSettings])
+def test_the_quadratic_cost_designs_share_the_lqr_weights(cls: Any) -> None:
+    """One set of weights (keys, defaults, ranges, messages) for every design that uses it."""
+    from dataclasses import fields
+
+    base = [(f.name, f.default) for f in fields(LQRWeights)]
+    assert issubclass(cls, LQRWeights)
+    assert [(f.name, f.default) for f in fields(cls)][: len(base)] == base
+    np.testing.assert_array_equal(cls().Q, LQRWeights().Q)
+    for bad, rule in ((dict(q_wheel=-1.0), "q_wheel must be in"), (dict(r=0.0), "r must be in")):
+        with pytest.raises(ValueError, match=rule):
+            cls(**bad)

@@ -27,23 +27,14 @@ HINF_RANGES = {**LQR_RANGES, "gamma_factor": (1.0 + 1e-6, 1e6)}
 
 
 @dataclass(frozen=True)
-class HInfWeights:
+class HInfWeights(LQRWeights):
     """The LQR's weights and ``gamma_factor``: the design's γ over the smallest achievable."""
 
-    q_theta: float = LQRWeights.q_theta
-    q_theta_dot: float = LQRWeights.q_theta_dot
-    q_wheel: float = LQRWeights.q_wheel
-    q_wheel_rate: float = LQRWeights.q_wheel_rate
-    r: float = LQRWeights.r
     gamma_factor: float = 2.0
 
     def __post_init__(self) -> None:
         check_gains(self, HINF_RANGES)
-        LQRWeights(self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate, self.r)
-
-    @property
-    def Q(self) -> np.ndarray:
-        return np.diag([self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate])
+        super().__post_init__()
 
 
 class HInf(LawController):

@@ -24,25 +24,16 @@ LQI_RANGES = {**LQR_RANGES, "q_int": (0.0, 1e8)}
 
 
 @dataclass(frozen=True)
-class LQIWeights:
+class LQIWeights(LQRWeights):
     """The LQR's weights (:class:`~segway_mj.controllers.lqr.LQRWeights`, Bryson's rule)
     and ``q_int``, on ξ² (1/(rad² s²)): Bryson's rule for 4 rad·s of integrated wheel angle
     (about 1 m·s)."""
 
-    q_theta: float = LQRWeights.q_theta
-    q_theta_dot: float = LQRWeights.q_theta_dot
-    q_wheel: float = LQRWeights.q_wheel
-    q_wheel_rate: float = LQRWeights.q_wheel_rate
-    r: float = LQRWeights.r
     q_int: float = 1.0 / 16.0
 
     def __post_init__(self) -> None:
         check_gains(self, LQI_RANGES)
-        LQRWeights(self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate, self.r)
-
-    @property
-    def Q(self) -> np.ndarray:
-        return np.diag([self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate])
+        super().__post_init__()
 
 
 @njit(cache=True, nogil=True)

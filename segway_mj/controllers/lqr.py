@@ -41,6 +41,8 @@ class LQRWeights:
     q_theta : weight on θ², 1/rad².             q_theta_dot : on θ'², s²/rad².
     q_wheel : on θw², 1/rad².                   q_wheel_rate : on θw'², s²/rad².
     r : on τ², 1/(N·m)².
+
+    The other quadratic-cost designs (LQI, H∞, MPC) extend it with their own keys.
     """
 
     q_theta: float = 100.0
@@ -50,7 +52,7 @@ class LQRWeights:
     r: float = 1e-4
 
     def __post_init__(self) -> None:
-        for f in fields(self):
+        for f in fields(LQRWeights):  # a design that extends these checks its own keys
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ParameterError(f.name, f"must be a finite number >= 0, got {v!r}")

@@ -44,15 +44,10 @@ MPC_RANGES = {
 
 
 @dataclass(frozen=True)
-class MPCSettings:
+class MPCSettings(LQRWeights):
     """The LQR's weights; ``horizon`` N prediction steps of ``step_periods`` control periods;
     ``tau_max`` N·m, the torque limit the QP enforces."""
 
-    q_theta: float = LQRWeights.q_theta
-    q_theta_dot: float = LQRWeights.q_theta_dot
-    q_wheel: float = LQRWeights.q_wheel
-    q_wheel_rate: float = LQRWeights.q_wheel_rate
-    r: float = LQRWeights.r
     horizon: int = 20
     step_periods: int = 25
     tau_max: float = 400.0
@@ -62,11 +57,7 @@ class MPCSettings:
         for name in ("horizon", "step_periods"):
             if getattr(self, name) != int(getattr(self, name)):
                 raise ValueError(f"{name} must be a whole number, got {getattr(self, name)!r}")
-        LQRWeights(self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate, self.r)
-
-    @property
-    def Q(self) -> np.ndarray:
-        return np.diag([self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate])
+        super().__post_init__()
 
 
 def prediction_model(A: np.ndarray, B: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
