@@ -327,3 +327,29 @@ def test_a_league_row_on_a_tracking_scenario_is_the_single_run():
     assert row["tracking_rms"] == metrics(run).tracking_rms
     assert row["tracking_final"] == metrics(run).tracking_final
     assert row["final_distance"] == metrics(run).final_distance
+
+
+def test_sweep_rows_carry_the_metrics_and_judge_their_bounds(tmp_path):
+    from segway_mj.studies import sweep as sweep_mod
+
+    spec = tmp_path / "moves.toml"
+    spec.write_text(
+        'name = "moves"\nbase = "track-step-1m"\n'
+        'set = ["duration_s=6.0", "expect.max_final_distance_m=1.1"]\n'
+        '[grid]\n"plant.m" = [60.0, 100.0]\n',
+        encoding="utf-8",
+    )
+    out = tmp_path / "moves.parquet"
+    assert main(["sweep", str(spec), "-o", str(out)]) in (0, 1)
+    rows, _ = sweep_mod.read_results(out)
+    assert len(rows) == 2
+    for r in rows:
+        assert {*NATIVE_METRICS, "final_distance"} <= set(r)
+        sc = short("track-step-1m", 6.0, f"plant.m={r['plant.m']}")
+        single = simulate(sc, keep_log=False)
+        assert r["final_distance"] == abs(single.stats.final_x - sc.initial.x)
+        failures = sweep_mod.expect_failures(r, sc.expect)
+        assert r["passes_expect"] == (not failures)
+        assert any(f.startswith("final distance 1.1") for f in failures) == (
+            r["final_distance"] > 1.1
+        )
