@@ -386,7 +386,8 @@ class _Run:
             s = [th, v[1], th + q[2], v[1] + v[2]] if s is None else s
             try:
                 if tracks:
-                    u = controller(t, *s, reference=wheel_reference(ref_region, t))
+                    ref = wheel_reference(ref_region, t)
+                    u = controller(t, *s, reference=ref)  # type: ignore[call-arg]
                 else:
                     u = controller(t, *s)
             except Exception as exc:
