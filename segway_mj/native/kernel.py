@@ -3,8 +3,9 @@ r"""The closed loop's physics step, compiled: state in, law, torque out, checks 
 Everything one run needs between two ``mj_step`` calls lives in one float64 array, the
 *workspace* (:mod:`segway_mj.native.workspace` lays it out and reads it back): counters, the
 disturbance schedule, the law's parameters and memory, the scripted reference, the running
-statistics the verdict and the league's metrics need, and a buffer of logged rows. :func:`control_step` is the body of one physics step;
-it serves three drivers, so every run, whatever drives it, is computed by the same code:
+statistics the verdict and the league's metrics need, and a buffer of logged rows.
+:func:`control_step` is the body of one physics step; it serves three drivers, so every run,
+whatever drives it, is computed by the same code:
 
 - :func:`advance`, a native loop of ``control_step`` + ``mj_step`` (``hook="loop"``, and the
   sweeps, whose threads run it with the GIL released);
