@@ -37,6 +37,11 @@ class Controller(Protocol):
 
     Returns the commanded torque between body and wheel, N·m (+ on the wheel).
 
+    A ``__call__`` that also declares a keyword ``reference`` (or ``**kwargs``) is given
+    the scenario's ``[reference]`` at each call, as ``reference=(wheel_angle_ref,
+    wheel_rate_ref)`` in rad and rad/s (x_r/r, v_r/r: the set point of ``wheel_angle`` and
+    ``wheel_rate``; (0, 0) without a reference). One that does not is called as before.
+
     Optional members, used for logging when present:
 
     - ``internal_names: tuple[str, ...]`` and ``internal_values() -> tuple``: the law's
@@ -64,7 +69,9 @@ class CompiledLaw:
     arithmetic (``math`` functions, no Python objects):
 
     - ``t``: time since the start of the run, s (float);
-    - ``s``: float64[4], (θ, θ', θw, θw') as in :class:`Controller`;
+    - ``s``: float64[4], (θ, θ', θw, θw') as in :class:`Controller` (with
+      ``tracks_reference``, θw and θw' minus the scenario's reference θw_r, θw'_r: the law
+      then regulates the wheel's errors from it, and tracks it);
     - ``mem``: float64[len(memory)], the law's memory: read it, then overwrite it with the
       memory after this control period (integrated states, first-event times, ...);
     - ``p``: float64[len(params)], the law's parameters (never written);
@@ -73,7 +80,8 @@ class CompiledLaw:
 
     ``memory`` is the initial memory (copied per run); ``events(final_memory)`` lists
     (t, kind, detail) the law recorded; ``sign_changes_of`` names an internal signal whose
-    sign changes are counted (the PPC's Nussbaum gain), or is empty.
+    sign changes are counted (the PPC's Nussbaum gain), or is empty; ``tracks_reference``
+    says the law follows a ``[reference]`` (its outer loop's set point), as above.
     """
 
     step: Any
@@ -82,6 +90,20 @@ class CompiledLaw:
     internal_names: tuple[str, ...] = ()
     events: Callable[[np.ndarray], list[tuple[float, str, str]]] | None = None
     sign_changes_of: str = ""
+    tracks_reference: bool = False
+
+
+def accepts_reference(controller: Any) -> bool:
+    """Whether ``controller``'s ``__call__`` takes the ``reference`` keyword."""
+    try:
+        params = inspect.signature(controller).parameters.values()
+    except (TypeError, ValueError):  # a builtin without a signature: called as before
+        return False
+    return any(
+        p.kind is p.VAR_KEYWORD
+        or (p.name == "reference" and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD))
+        for p in params
+    )
 
 
 class ControllerLoadError(ValueError):

@@ -3,8 +3,9 @@ r"""LQR with integral action on position (LQI): the Segway returns to where it s
 The plant is augmented with $\xi_{k+1} = \xi_k + h\,\theta_{w,k}$ (the integral of the wheel
 angle, so of the position $x = r\theta_w$), and the LQR of the augmented plant gives
 $\tau_k = -K s_k - k_i \xi_k$ (Franklin, Powell & Workman, *Digital Control of Dynamic
-Systems*, 3rd ed., §8.5). Designed, like the LQR, on MuJoCo's linearization of the design
-plant over one control period.
+Systems*, 3rd ed., §8.5); with a reference, the wheel's errors from it stand for
+$\theta_w$ and $\dot\theta_w$ in $s_k$ and in $\xi$. Designed, like the LQR, on MuJoCo's
+linearization of the design plant over one control period.
 """
 
 from __future__ import annotations
@@ -23,25 +24,16 @@ LQI_RANGES = {**LQR_RANGES, "q_int": (0.0, 1e8)}
 
 
 @dataclass(frozen=True)
-class LQIWeights:
+class LQIWeights(LQRWeights):
     """The LQR's weights (:class:`~segway_mj.controllers.lqr.LQRWeights`, Bryson's rule)
     and ``q_int``, on ξ² (1/(rad² s²)): Bryson's rule for 4 rad·s of integrated wheel angle
     (about 1 m·s)."""
 
-    q_theta: float = LQRWeights.q_theta
-    q_theta_dot: float = LQRWeights.q_theta_dot
-    q_wheel: float = LQRWeights.q_wheel
-    q_wheel_rate: float = LQRWeights.q_wheel_rate
-    r: float = LQRWeights.r
     q_int: float = 1.0 / 16.0
 
     def __post_init__(self) -> None:
         check_gains(self, LQI_RANGES)
-        LQRWeights(self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate, self.r)
-
-    @property
-    def Q(self) -> np.ndarray:
-        return np.diag([self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate])
+        super().__post_init__()
 
 
 @njit(cache=True, nogil=True)
@@ -60,6 +52,7 @@ class LQI(LawController):
 
     step = lqi_step
     internal_names = ("xi",)
+    tracks_reference = True
 
     def __init__(self, K: Any, control_period: float) -> None:
         K = np.asarray(K, dtype=float).reshape(-1)

@@ -41,6 +41,8 @@ class LQRWeights:
     q_theta : weight on θ², 1/rad².             q_theta_dot : on θ'², s²/rad².
     q_wheel : on θw², 1/rad².                   q_wheel_rate : on θw'², s²/rad².
     r : on τ², 1/(N·m)².
+
+    The other quadratic-cost designs (LQI, H∞, MPC) extend it with their own keys.
     """
 
     q_theta: float = 100.0
@@ -50,7 +52,7 @@ class LQRWeights:
     r: float = 1e-4
 
     def __post_init__(self) -> None:
-        for f in fields(self):
+        for f in fields(LQRWeights):  # a design that extends these checks its own keys
             v = getattr(self, f.name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ParameterError(f.name, f"must be a finite number >= 0, got {v!r}")
@@ -83,7 +85,8 @@ def lqr_step(t, s, mem, p, out):
 
 
 class LQR:
-    """τ = −K·(θ, θ', θw, θw'); on floats (and on numpy arrays of a batch alike)."""
+    """τ = −K·(θ, θ', θw − θw_r, θw' − θw'_r); on floats (and on numpy arrays of a batch
+    alike). The reference (θw_r, θw'_r) is the scenario's ``[reference]``, (0, 0) without."""
 
     def __init__(self, K: np.ndarray) -> None:
         """``K``: the 4 gains, shape (4,) or (1, 4)."""
@@ -94,7 +97,7 @@ class LQR:
         self._k = [float(k) for k in K]
 
     def compiled(self) -> CompiledLaw:
-        return CompiledLaw(step=lqr_step, params=self.K.copy())
+        return CompiledLaw(step=lqr_step, params=self.K.copy(), tracks_reference=True)
 
     @classmethod
     def design(cls, A: np.ndarray, B: np.ndarray, weights: LQRWeights | None = None) -> LQR:
@@ -106,7 +109,16 @@ class LQR:
         """Stateless: the gain was designed for the control period already."""
 
     def __call__(
-        self, t: Any, theta: Any, theta_dot: Any, wheel_angle: Any, wheel_rate: Any
+        self,
+        t: Any,
+        theta: Any,
+        theta_dot: Any,
+        wheel_angle: Any,
+        wheel_rate: Any,
+        *,
+        reference: tuple[float, float] = (0.0, 0.0),
     ) -> Any:
         k0, k1, k2, k3 = self._k
+        # The wheel's errors from the reference, as the compiled step is given them.
+        wheel_angle, wheel_rate = wheel_angle - reference[0], wheel_rate - reference[1]
         return -(k0 * theta + k1 * theta_dot + k2 * wheel_angle + k3 * wheel_rate)

@@ -5,9 +5,12 @@ speed: its integral is the angle, so the Segway stops where it started),
 
 .. math::
 
-    \theta_r = \operatorname{clip}\big(-(k_v\dot\theta_w + k_x\theta_w),\ \pm\theta_{r,\max}\big),
+    \theta_r = \operatorname{clip}\big(-(k_v(\dot\theta_w - \dot\theta_{w,r})
+        + k_x(\theta_w - \theta_{w,r})),\ \pm\theta_{r,\max}\big),
 
-and the inner loop drives the tilt to it,
+with $(\theta_{w,r}, \dot\theta_{w,r})$ the scenario's reference in wheel coordinates
+(:mod:`segway_mj.controllers.reference`; zero without one: the law's input ``s[2:4]`` is
+the wheel's error from it), and the inner loop drives the tilt to it,
 $\tau = k_p(\theta - \theta_r) + k_i\!\int(\theta - \theta_r)\,dt + k_d\dot\theta$
 (the integral by forward Euler once per control period). Leaning toward $-x$ is what
 accelerates the Segway toward $-x$, hence the outer loop's sign.
@@ -73,6 +76,7 @@ class PID(LawController):
 
     step = pid_step
     internal_names = ("theta_ref", "error", "integral")
+    tracks_reference = True
 
     def __init__(self, gains: PIDGains | None = None, **overrides: float) -> None:
         base = gains or PIDGains()

@@ -6,10 +6,14 @@ reference,
 
 .. math::
 
-    \theta_r = \operatorname{clip}\big(-(k_v\dot\theta_w + k_x\theta_w),\ \pm\theta_{r,\max}\big),
+    \theta_r = \operatorname{clip}\big(-(k_v(\dot\theta_w - \dot\theta_{w,r})
+        + k_x(\theta_w - \theta_{w,r})),\ \pm\theta_{r,\max}\big),
     \qquad \bar\theta_r \mathrel{+}= \frac{h}{T}(\theta_r - \bar\theta_r),
 
-and the PPC law (:func:`segway_mj.controllers.ppc.ppc_step`, gains and envelope unchanged)
+with $(\theta_{w,r}, \dot\theta_{w,r})$ the scenario's reference in wheel coordinates (zero
+without one: the law's input ``s[2:4]`` is the wheel's error from it, which the PPC's
+$\tanh(\dot\theta_w)$ then sees too), and the PPC law
+(:func:`segway_mj.controllers.ppc.ppc_step`, gains and envelope unchanged)
 sees $\theta - \bar\theta_r$ as its tilt. The reference is low-pass filtered (time constant
 $T$) so it moves far slower than the PPC's envelope; the envelope the run is held to is
 still the one on θ itself. Model-free like the paper's law: no plant parameter enters.
@@ -79,6 +83,7 @@ class PPCOuter(LawController):
 
     step = ppc_outer_step
     internal_names = (*Signals._fields, "theta_ref")
+    tracks_reference = True
 
     def __init__(
         self, gains: PPCGains | None = None, outer: OuterGains | None = None, **overrides: float
@@ -109,6 +114,7 @@ class PPCOuter(LawController):
             internal_names=law.internal_names,
             events=lambda mem: ppc_events(mem[:MEMORY_SIZE]),
             sign_changes_of="nussbaum",
+            tracks_reference=True,
         )
 
     def events(self) -> list[tuple[float, str, str]]:
