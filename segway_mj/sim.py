@@ -151,18 +151,7 @@ def simulate(
     """
     if hook not in HOOKS:
         raise ValueError(f"hook must be one of {HOOKS}, got {hook!r}")
-    motor = scenario.motor if scenario.motor.enabled else None
-    if scenario.world.is3d:
-        plant = _plant3d(scenario, plant)
-    elif plant is None or plant.sensors != scenario.sensors.enabled or plant.motor != motor:
-        # The run's model: MuJoCo's sensors on when sensing is, the wheel driven through the
-        # scenario's motors (voltage in) when they are on.
-        plant = Plant(
-            scenario.plant,
-            timestep=scenario.timestep,
-            sensors=scenario.sensors.enabled,
-            motor=scenario.motor,
-        )
+    plant = run_plant(scenario, plant)
     ini = scenario.initial
     plant.reset(theta=ini.theta, theta_dot=ini.theta_dot, x=ini.x, v=ini.v)
     if controller is None:
@@ -235,6 +224,80 @@ def simulate(
     return result
 
 
+def run_plant(scenario: Scenario, plant: Any = None) -> Any:
+    """The model a run of ``scenario`` steps: ``plant`` when it was built for it, else a new
+    one (the 3D model; or the planar one with MuJoCo's sensors on when sensing is, the wheel
+    driven through the scenario's motors, voltage in, when they are on)."""
+    if scenario.world.is3d:
+        return _plant3d(scenario, plant)
+    motor = scenario.motor if scenario.motor.enabled else None
+    if plant is None or plant.sensors != scenario.sensors.enabled or plant.motor != motor:
+        plant = Plant(
+            scenario.plant,
+            timestep=scenario.timestep,
+            sensors=scenario.sensors.enabled,
+            motor=scenario.motor,
+        )
+    return plant
+
+
+class ModelEdits:
+    """A run's scripted edits of its own model (the 3D world's rider stepping off or on, the
+    payload's drop: :func:`segway_mj.world.stage.model_edits`), each made from Python between
+    two slices of the compiled loop, at its physics step. Every driver of a run (``run``'s
+    loops, the Gymnasium env) makes them through this one schedule, so they land alike."""
+
+    def __init__(self, scenario: Scenario, plant: Any, ws: np.ndarray) -> None:
+        self.pending: list[tuple[int, Callable[[], None]]] = []
+        if scenario.world.is3d:
+            from segway_mj.world.stage import model_edits
+
+            self.pending = model_edits(scenario, plant, ws)
+
+    def make_due(self, k: int) -> None:
+        """Make every edit due at or before physics step ``k`` (in their order)."""
+        pending = self.pending
+        while pending and pending[0][0] <= k:
+            pending.pop(0)[1]()
+
+    def cut(self, k: int, n: int) -> int:
+        """``n`` physics steps from step ``k``, cut short at the next edit."""
+        return min(n, *(e[0] - k for e in self.pending[:1]))
+
+
+def observes_estimate(scenario: Scenario, pipeline: workspace.Pipeline) -> bool:
+    """Whether a Python controller is handed S4 (:func:`estimate_now`) rather than MuJoCo's
+    planar state: with an estimator, and on the 3D model (its planar-equivalent state is the
+    compiled plant stage's, as an estimate's)."""
+    return pipeline.estimator.kind != 0 or scenario.world.is3d
+
+
+def estimate_now(
+    plant: Any, ws: np.ndarray, estimator: Any, k: int, t: float, refresh: int
+) -> list[float]:
+    """The (θ, θ', θw, θw') a Python controller gets at control step ``k`` (time ``t``):
+    sensing and the compiled estimator (or the plant stage) run ahead of the step, then
+    ``estimator``'s output when the scenario has a Python one (``refresh``: see
+    :func:`segway_mj.native.kernel.sense`)."""
+    kn.prepare(plant.model._address, plant.data._address, ws, refresh)
+    s4 = ws[int(ws[kn.S4]) : int(ws[kn.S4]) + 4]
+    if estimator is not None:
+        meas = kn.stage_signals(ws, kn.SENSING).tolist()
+        try:
+            got = [float(x) for x in estimator(t, *meas)]
+        except Exception as exc:
+            raise ControllerError(
+                f"at t = {t:.3f} s the estimator raised {type(exc).__name__}: {exc}"
+            ) from exc
+        if len(got) != 4 or not all(map(math.isfinite, got)):
+            raise ControllerError(
+                f"at t = {t:.3f} s the estimator returned {got!r}, not 4 finite numbers"
+            )
+        s4[:] = got
+        ws[kn.ESTIMATED_K] = k
+    return s4.tolist()
+
+
 def _plant3d(scenario: Scenario, plant: Any) -> Any:
     """The 3D model of ``scenario``: ``plant`` if it was built for it, else a new one."""
     from segway_mj.world.plant3d import Segway3D
@@ -292,11 +355,7 @@ class _Run:
             pipeline=self.pipeline,
             data=plant.data,
         )
-        self.edits: list[tuple[int, Callable[[], None]]] = []
-        if self.is3d:
-            from segway_mj.world.stage import model_edits
-
-            self.edits = model_edits(scenario, plant, self.ws)  # type: ignore[arg-type]
+        self.edits = ModelEdits(scenario, plant, self.ws)
         self.controller_failure: str | None = None
         self.last_row: dict[str, float] = {}
         self.quiet = quiet  # nobody reads the rows but the last
@@ -309,15 +368,13 @@ class _Run:
         m, d, ws = self.plant.model, self.plant.data, self.ws
         n_steps = self.scenario.steps
         step = self._driver()
-        edits = list(self.edits)
+        edits = self.edits
         try:
             done = 0
             while done < n_steps and ws[kn.STOP] == 0:
                 # Scripted edits of the model (the 3D world's) are made between slices.
-                while edits and edits[0][0] <= done:
-                    edits.pop(0)[1]()
-                n = min(self.chunk, n_steps - done, *(e[0] - done for e in edits[:1]))
-                step(n)
+                edits.make_due(done)
+                step(edits.cut(done, min(self.chunk, n_steps - done)))
                 done = int(ws[kn.K])
                 self.drain(deliver)
             if ws[kn.STOP] == 0:
@@ -362,8 +419,7 @@ class _Run:
         values = getattr(controller, "internal_values", None) if self.names else None
         width = len(self.names)
         advance, step_once = kn.advance_held, kn.step_held
-        # The 3D model's planar-equivalent state is the compiled stage's (as an estimate's).
-        estimated = self.pipeline.estimator.kind != 0 or self.is3d
+        estimated = observes_estimate(self.scenario, self.pipeline)
         is3d = self.is3d
         estimate = self._estimate
 
@@ -439,24 +495,7 @@ class _Run:
     def _estimate(self, k: int, t: float, refresh: int) -> list[float]:
         """The estimator's (θ, θ', θw, θw') for a Python controller at control step ``k``
         (``refresh``: see :func:`segway_mj.native.kernel.sense`)."""
-        m, d, ws = self.plant.model, self.plant.data, self.ws
-        kn.prepare(m._address, d._address, ws, refresh)
-        s4 = ws[int(ws[kn.S4]) : int(ws[kn.S4]) + 4]
-        if self.estimator is not None:
-            meas = kn.stage_signals(ws, kn.SENSING).tolist()
-            try:
-                got = [float(x) for x in self.estimator(t, *meas)]
-            except Exception as exc:
-                raise ControllerError(
-                    f"at t = {t:.3f} s the estimator raised {type(exc).__name__}: {exc}"
-                ) from exc
-            if len(got) != 4 or not all(map(math.isfinite, got)):
-                raise ControllerError(
-                    f"at t = {t:.3f} s the estimator returned {got!r}, not 4 finite numbers"
-                )
-            s4[:] = got
-            ws[kn.ESTIMATED_K] = k
-        return s4.tolist()
+        return estimate_now(self.plant, self.ws, self.estimator, k, t, refresh)
 
     def _check_reset(self, expected: int) -> None:
         """In the callback hook a reset wipes ``userdata`` (and with it the workspace's

@@ -1,11 +1,16 @@
 r"""One episode of a scenario, one control period at a time, on the compiled step body.
 
-An episode holds the run's :class:`~segway_mj.plant.Plant` and a workspace laid out for a
-Python controller (:func:`segway_mj.native.workspace.external`), and steps it exactly as
-``segway-mj run`` steps a ``module:Class`` controller (``sim._Run._python_driver``, the
-``loop`` hook): the observation is what that controller would be called with, the torque
-goes in the ``EXTERNAL_U`` slot, and :func:`~segway_mj.native.kernel.advance_held` runs one
-control period of physics steps. The same torques therefore give the same run, bit for bit.
+An episode holds the run's plant (the planar :class:`~segway_mj.plant.Plant` or the 3D
+:class:`~segway_mj.world.plant3d.Segway3D`, built by :func:`segway_mj.sim.run_plant`) and a
+workspace laid out for a Python controller (:func:`segway_mj.native.workspace.external`),
+and steps it exactly as ``segway-mj run`` steps a ``module:Class`` controller
+(``sim._Run._python_driver``, the ``loop`` hook): the observation is what that controller
+would be called with (:func:`segway_mj.sim.estimate_now` where it gets an estimate or the
+3D model's planar-equivalent state), the torque goes in the ``EXTERNAL_U`` slot,
+:func:`~segway_mj.native.kernel.advance_held` runs one control period of physics steps, and
+the scripted edits of a 3D model (a rider stepping off or on, a payload's drop) are made
+between two periods by the run's own schedule (:class:`segway_mj.sim.ModelEdits`). The same
+torques therefore give the same run, bit for bit.
 
 The reward of one control step (every weight declared in :data:`REWARD_WEIGHTS`):
 
@@ -31,16 +36,19 @@ from typing import Any, ClassVar
 import numpy as np
 from numba import _helperlib, njit
 
+from segway_mj import sim
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
-from segway_mj.plant import Plant
-from segway_mj.scenario import Scenario, ScenarioError
+from segway_mj.native.mjapi import as_ptr
+from segway_mj.scenario import Scenario
 
 REWARD_WEIGHTS = {"theta": 4.0, "torque": 0.1, "v": 0.1, "x": 0.01}
 """w_θ (1/rad²), w_τ (1), w_v (s²/m²), w_x (1/m²) of the reward (module docstring)."""
 
-# Why an episode ended (``info["end"]``); "" while it runs.
+# Why an episode ended (``info["end"]``); "" while it runs. The compiled code returns the
+# index into ENDS.
 RUNNING, FELL, LEFT_RHO1, DIVERGED, TIME_UP = "", "fell", "left_rho1", "diverged", "time_up"
+ENDS = (RUNNING, FELL, LEFT_RHO1, DIVERGED, TIME_UP)
 
 
 @njit(cache=True, nogil=True)
@@ -59,6 +67,50 @@ def rho1_at(ws: Any) -> float:  # pragma: no cover - compiled
     """ρ1 at the workspace's current step, as the kernel's statistics compute it."""
     t = int(ws[kn.K]) * ws[kn.DT]
     return (ws[kn.RHO1_0] - ws[kn.RHO1_INF]) * math.exp(-ws[kn.L1] * t) + ws[kn.RHO1_INF]
+
+
+@njit(cache=True, nogil=True)
+def end_of_period(
+    m_address: int, d_address: int, ws: Any, steps: int, st: Any
+) -> int:  # pragma: no cover - compiled
+    """The true state after a control period into ``st`` (time, x, θ, φ, ẋ, θ', φ', as the
+    kernel reads it: on the 3D model the plant stage's planar-equivalent state) and why the
+    episode ends there, an index into :data:`ENDS`: the kernel stopped the run, the state
+    left the finite range the kernel allows (or MuJoCo reset it), a fall (|θ| or the 3D
+    model's |roll| reached 90°: the kernel would stop at the next step), the envelope
+    (|θ| ≥ ρ1), the scenario's last step (``steps``)."""
+    roll = kn.read_state(as_ptr(m_address), as_ptr(d_address), ws, st)
+    if ws[kn.STOP] != 0.0:
+        return 1 if int(ws[kn.STOP]) == kn.STOP_FELL else 3
+    for j in range(1, 7):
+        if not abs(st[j]) < kn.MAX_STATE:
+            return 3
+    k = int(ws[kn.K])
+    if k > 0 and st[0] < 0.5 * k * ws[kn.DT]:  # MuJoCo reset the data: its state blew up
+        return 3
+    theta = st[2]
+    if not (abs(theta) < kn.FALL_ANGLE and abs(roll) < kn.FALL_ANGLE):
+        return 1
+    if not abs(theta) < rho1_at(ws):
+        return 2
+    return 4 if k >= steps else 0
+
+
+@njit(cache=True, nogil=True)
+def read_true(m_address: int, d_address: int, ws: Any, st: Any) -> float:  # pragma: no cover
+    """The true state into ``st`` (as :func:`end_of_period`); returns the roll (rad)."""
+    return kn.read_state(as_ptr(m_address), as_ptr(d_address), ws, st)
+
+
+@njit(cache=True, nogil=True)
+def true_observation(st: Any, obs: Any) -> None:  # pragma: no cover - compiled
+    """(θ, θ', θw, θw') of the state ``st`` into ``obs`` (zeros when not finite)."""
+    th, thd = st[2], st[5]
+    obs[0], obs[1], obs[2], obs[3] = th, thd, th + st[3], thd + st[6]
+    for j in range(4):
+        if not abs(obs[j]) < kn.MAX_STATE:
+            obs[:] = 0.0
+            return
 
 
 # Sensor noise comes from numba's generator, one per thread, seeded at a run's first step:
@@ -119,43 +171,31 @@ def torque_scale_of(scenario: Scenario, torque_scale: float | None) -> float:
     return scale
 
 
-def build_plant(scenario: Scenario) -> Plant:
-    """The model ``simulate`` builds for ``scenario`` (sensors, motors as configured)."""
-    if scenario.world.is3d:
-        # The 3D model's plant stage and its scripted model edits are driven by sim's run
-        # loop; stepping it here would hand the compiled kernel a plant it cannot read.
-        raise ScenarioError(
-            scenario.source,
-            "plant.model",
-            'the Gymnasium environment runs the planar model (plant.model = "planar"); '
-            "3d scenarios run with segway-mj run, check, sweep and league",
-        )
-    return Plant(
-        scenario.plant,
-        timestep=scenario.timestep,
-        sensors=scenario.sensors.enabled,
-        motor=scenario.motor,
-    )
+def build_plant(scenario: Scenario) -> Any:
+    """The model ``simulate`` builds for ``scenario``: the 3D model, or the planar one with
+    its sensors and motors as configured."""
+    return sim.run_plant(scenario)
 
 
 @dataclass
 class Episode:
-    """One run of ``scenario`` on ``plant`` (reset here to the scenario's initial state)."""
+    """One run of ``scenario`` on ``plant`` (reset here to the scenario's initial state);
+    ``into``: the array the workspace lives in (a row of a vector env's), else its own."""
 
     scenario: Scenario
-    plant: Plant
+    plant: Any
+    into: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         sc, plant = self.scenario, self.plant
         ini = sc.initial
+        # A 3D plant's reset also undoes the last episode's model edits (rider, payload).
         plant.reset(theta=ini.theta, theta_dot=ini.theta_dot, x=ini.x, v=ini.v)
-        self.pipeline = workspace.pipeline_for(sc)
-        from segway_mj.sim import _user_estimator
-
-        self.estimator = _user_estimator(sc, self.pipeline)
-        self.estimated = self.pipeline.estimator.kind != 0
+        self.pipeline = workspace.pipeline_for(sc, plant if sc.world.is3d else None)
+        self.estimator = sim._user_estimator(sc, self.pipeline)
+        self.estimated = sim.observes_estimate(sc, self.pipeline)
         m = plant.model
-        self.ws = workspace.build(
+        ws = workspace.build(
             sc,
             workspace.external(0),
             nbody=m.nbody,
@@ -164,8 +204,17 @@ class Episode:
             pipeline=self.pipeline,
             data=plant.data,
         )
+        if self.into is not None:
+            if len(self.into) != len(ws):
+                raise ValueError("the sub-environments' workspaces differ in layout")
+            self.into[:] = ws  # the kernel finds everything by offset: the copy is the same
+            ws = self.into
+        self.ws = ws
         self.ma, self.da = m._address, plant.data._address
         self.hold, self.steps = sc.hold, sc.steps
+        self.edits = sim.ModelEdits(sc, plant, ws)
+        self.edits.make_due(0)
+        self.st = np.zeros(7)
         # Whether the sensing stage draws noise (numba's generator: see _take_rng).
         self.noisy = self.pipeline.sensing.kind != 0
         self.rng_state: Any = None
@@ -181,41 +230,36 @@ class Episode:
         return int(self.ws[kn.K])
 
     def state(self) -> list[float]:
-        """The true (θ, θ', θw, θw', x, v)."""
-        q, v = self.plant.data.qpos.tolist(), self.plant.data.qvel.tolist()
-        th = q[1]
-        return [th, v[1], th + q[2], v[1] + v[2], q[0], v[0]]
+        """The true (θ, θ', θw, θw', x, v) (the 3D model's planar-equivalent one)."""
+        st = self.st
+        read_true(self.ma, self.da, self.ws, st)
+        th, thd = st[2], st[5]
+        return [th, thd, th + st[3], thd + st[6], st[1], st[4]]
 
     def observe(self) -> list[float]:
         """What a Python controller is called with at this control step: (θ, θ', θw, θw'),
-        the estimate when the scenario has an estimator (the driver's very calls)."""
+        the estimate when the scenario has an estimator, the 3D model's planar-equivalent
+        state (the driver's very calls)."""
         if not self.estimated:
             return self.state()[:4]
         self.take_rng()
-        ws = self.ws
-        kn.prepare(self.ma, self.da, ws, 1)
-        s4 = ws[int(ws[kn.S4]) : int(ws[kn.S4]) + 4]
-        if self.estimator is not None:  # a Python estimator, as sim._Run._estimate calls it
-            t = self.k * self.scenario.timestep
-            meas = kn.stage_signals(ws, kn.SENSING).tolist()
-            s4[:] = [float(x) for x in self.estimator(t, *meas)]
-            ws[kn.ESTIMATED_K] = self.k
-        return s4.tolist()
+        return sim.estimate_now(
+            self.plant, self.ws, self.estimator, self.k, self.k * self.scenario.timestep, 1
+        )
 
     def advance(self, tau: float) -> str:
-        """Hold ``tau`` (N·m) for one control period; returns why the episode ended, if it
-        did (:data:`FELL`, :data:`DIVERGED`, :data:`TIME_UP`; the envelope is the caller's)."""
+        """Hold ``tau`` (N·m) for one control period, then make the model edits due; returns
+        why the episode ended, if it did (:data:`ENDS`); ``self.st`` holds the state."""
         ws = self.ws
         self.take_rng()
         ws[kn.EXTERNAL_U] = tau
         kn.advance_held(self.ma, self.da, ws, self.hold)
-        if ws[kn.STOP] != 0:
-            return FELL if int(ws[kn.STOP]) == kn.STOP_FELL else DIVERGED
-        s = self.state()
-        if not all(map(math.isfinite, s)):
-            return DIVERGED
-        if not abs(s[0]) < kn.FALL_ANGLE:  # the kernel would stop at the next step
-            return FELL
-        if self.k >= self.steps:
-            return TIME_UP
-        return RUNNING
+        code = int(end_of_period(self.ma, self.da, ws, self.steps, self.st))
+        self.edit(code)
+        return ENDS[code]
+
+    def edit(self, code: int) -> None:
+        """The model edits due now, if the run goes on (``code``: :func:`end_of_period`'s),
+        as ``run`` makes them: between slices, never after the last step or a stop."""
+        if (code == 0 or code == 2) and self.k < self.steps:
+            self.edits.make_due(self.k)

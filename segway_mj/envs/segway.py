@@ -2,14 +2,19 @@ r"""``SegwayMJ-v0``: any scenario as a Gymnasium environment, one step per contr
 
 - **Observation** (``Box((4,), float64)``, bounded by the kernel's ``MAX_STATE``):
   (θ rad, θ' rad/s, θw rad, θw' rad/s), what a ``module:Class`` controller is called with:
-  the estimate when the scenario has sensing and an estimator, else the true state.
+  the estimate when the scenario has sensing and an estimator, else the true state (on the
+  3D model, ``plant.model = "3d"``, the planar-equivalent state its plant stage hands the
+  law: θ the pitch, θw the mean wheel angle).
 - **Action** (``Box((1,), float32)`` in [-1, 1]): the wheel torque over the torque scale
   (``plant.tau_max`` when the plant has a limit, else ``torque_scale``, 400 N·m by default);
-  values outside are clipped.
+  values outside are clipped. On the 3D model it is the common torque of both wheels; the
+  scenario's heading controller adds its differential, as in ``segway-mj run``.
 - **Reward**: :mod:`segway_mj.envs.core` (+1 per step up, minus envelope, tilt, torque and
-  drift penalties).
-- **Termination**: the Segway falls (|θ| ≥ 90°), the simulation diverges, or |θ| ≥ ρ1(t),
-  the scenario's envelope. **Truncation**: at the scenario's ``duration_s``.
+  drift penalties; x and v along the heading on the 3D model).
+- **Termination**: the Segway falls (|θ| ≥ 90°, or the 3D model's |roll| ≥ 90°), the
+  simulation diverges, or |θ| ≥ ρ1(t), the scenario's envelope. **Truncation**: at the
+  scenario's ``duration_s``. A 3D scenario's scripted model edits (a rider stepping off or
+  on, a payload's drop) are made at their times inside an episode; a reset undoes them.
 - **Resets**: ``reset(seed=...)`` draws the initial state uniformly from
   ``initial_ranges`` (and the plant from ``plant_ranges``, if given); with
   ``randomize=False`` (or ``options={"randomize": False}``) the episode starts from the
@@ -126,6 +131,7 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._plant = core.build_plant(self.base)
         self._episode: core.Episode | None = None
+        self._row: np.ndarray | None = None  # where a vector env keeps the workspace
 
     @property
     def scenario(self) -> Scenario:
@@ -141,7 +147,7 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         if randomize:
             sc = draw(self.base, self.np_random, self.initial_ranges, self.plant_ranges)
         plant = self._plant if sc.plant == self.base.plant else core.build_plant(sc)
-        self._episode = core.Episode(sc, plant)
+        self._episode = core.Episode(sc, plant, self._row)
         return np.array(self._episode.observe()), {"t": 0.0}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -151,15 +157,14 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         a = min(max(float(np.asarray(action, dtype=np.float64).reshape(-1)[0]), -1.0), 1.0)
         tau = self.torque_scale * a
         end = ep.advance(tau)
-        th, _, _, _, x, v = ep.state()
-        rho1 = core.rho1_at(ep.ws)
-        if end == core.RUNNING or end == core.TIME_UP:
-            if not abs(th) < rho1:
-                end = core.LEFT_RHO1
+        st = ep.st
         if end in (core.FELL, core.DIVERGED):
             reward = 0.0  # no state to score (or a fallen one): the episode just ends
-            obs = np.array(ep.state()[:4]) if math.isfinite(th) else np.zeros(4)
+            obs = np.zeros(4)
+            core.true_observation(st, obs)
         else:
+            th, x, v = st[2], st[1], st[4]
+            rho1 = core.rho1_at(ep.ws)
             reward = float(core.step_reward(th, v, x, a, rho1, self.weights))
             obs = np.array(ep.observe())
         terminated = end in (core.FELL, core.DIVERGED, core.LEFT_RHO1)

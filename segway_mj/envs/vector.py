@@ -4,14 +4,16 @@ Each sub-environment is the single env's :class:`~segway_mj.envs.core.Episode` (
 ``MjModel``/``MjData`` and workspace); :func:`step_all` runs one control period of all of
 them in one compiled call, with the GIL released, on the very kernel functions the single
 env calls from Python, so each sub-environment is the single env step for step, bit for
-bit (``gymnasium.vector.SyncVectorEnv`` of the single env gives the same arrays).
+bit (``gymnasium.vector.SyncVectorEnv`` of the single env gives the same arrays). The
+estimates (:func:`observe_all`) are a second compiled call, after the model edits a 3D
+scenario makes between two periods (Python's: ``mj_setConst`` on that copy's model); with
+sensor noise each copy is stepped in its own calls, under its own noise stream.
 Autoreset is Gymnasium's default, next-step: the step after an episode ends resets it
 (reward 0, not terminated) and returns its first observation.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -24,11 +26,9 @@ from numba import njit
 from segway_mj.envs import core
 from segway_mj.envs.segway import SegwayEnv
 from segway_mj.native import kernel as kn
-from segway_mj.native.mjapi import QPOS, QVEL, TIME, as_ptr, mj_getState
 from segway_mj.scenario import Scenario
 
-# Codes of why an episode ended, as step_all returns them, and their names in ``info``.
-ENDS = (core.RUNNING, core.FELL, core.LEFT_RHO1, core.DIVERGED, core.TIME_UP)
+ENDS = core.ENDS  # why an episode ended, by the code step_all writes
 
 
 @njit(cache=True, nogil=True)
@@ -41,16 +41,16 @@ def step_all(
     steps: int,
     scale: float,
     w: Any,
-    estimated: bool,
     obs: Any,
     reward: Any,
     end: Any,
     tau: Any,
 ) -> None:  # pragma: no cover - compiled
-    """One control period of every ``active`` episode: what ``SegwayEnv.step`` does, for
-    each row of ``wss`` (the workspaces) in turn; ``steps``: the scenario's physics steps
-    (truncation). Writes ``obs`` (N, 4), ``reward``,
-    ``end`` (an index into :data:`ENDS`) and ``tau`` (the commanded torque)."""
+    """One control period of every ``active`` episode: what ``SegwayEnv.step`` does up to
+    its observation, for each row of ``wss`` (the workspaces) in turn; ``steps``: the
+    scenario's physics steps (truncation). Writes ``obs`` (N, 4) (the true state: see
+    :func:`observe_all` for an estimate), ``reward``, ``end`` (an index into :data:`ENDS`)
+    and ``tau`` (the commanded torque)."""
     st = np.empty(7)
     for i in range(len(actions)):
         if not active[i]:
@@ -61,40 +61,28 @@ def step_all(
         tau[i] = u
         ws[kn.EXTERNAL_U] = u
         kn.advance_held(m_addrs[i], d_addrs[i], ws, int(ws[kn.HOLD]))
-        mj_getState(as_ptr(m_addrs[i]), as_ptr(d_addrs[i]), st.ctypes, TIME | QPOS | QVEL)
-        th, thd, x, v = st[2], st[5], st[1], st[4]
-        thw, thwd = th + st[3], thd + st[6]
-        finite = True
-        for j in range(1, 7):
-            if not math.isfinite(st[j]):
-                finite = False
-        code = 0
-        if ws[kn.STOP] != 0.0:
-            code = 1 if int(ws[kn.STOP]) == kn.STOP_FELL else 3
-        elif not finite:
-            code = 3
-        elif not abs(th) < kn.FALL_ANGLE:
-            code = 1
-        elif int(ws[kn.K]) >= steps:
-            code = 4
-        rho1 = core.rho1_at(ws)
-        if (code == 0 or code == 4) and not abs(th) < rho1:
-            code = 2
+        code = core.end_of_period(m_addrs[i], d_addrs[i], ws, steps, st)
         end[i] = code
+        core.true_observation(st, obs[i])
         if code == 1 or code == 3:
             reward[i] = 0.0
-            if math.isfinite(th):
-                obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3] = th, thd, thw, thwd
-            else:
-                obs[i, :] = 0.0
-            continue
-        reward[i] = core.step_reward(th, v, x, a, rho1, w)
-        if estimated:
-            kn.prepare(m_addrs[i], d_addrs[i], ws, 1)
-            s = int(ws[kn.S4])
-            obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3] = ws[s], ws[s + 1], ws[s + 2], ws[s + 3]
         else:
-            obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3] = th, thd, thw, thwd
+            reward[i] = core.step_reward(st[2], st[4], st[1], a, core.rho1_at(ws), w)
+
+
+@njit(cache=True, nogil=True)
+def observe_all(
+    m_addrs: Any, d_addrs: Any, wss: Any, active: Any, end: Any, obs: Any
+) -> None:  # pragma: no cover - compiled
+    """The estimate (S4, as a Python controller gets it) into ``obs`` for every ``active``
+    episode still standing after :func:`step_all` (its model edits made in between)."""
+    for i in range(len(active)):
+        if not active[i] or end[i] == 1 or end[i] == 3:
+            continue
+        ws = wss[i]
+        kn.prepare(m_addrs[i], d_addrs[i], ws, 1)
+        s = int(ws[kn.S4])
+        obs[i, 0], obs[i, 1], obs[i, 2], obs[i, 3] = ws[s], ws[s + 1], ws[s + 2], ws[s + 3]
 
 
 class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -130,9 +118,17 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.scale, self.weights = first.torque_scale, first.weights
         self.steps = first.base.steps
         self.estimated, self.noisy = probe.estimated, probe.noisy
+        # A 3D scenario's scripted model edits are made from Python between two periods
+        # (those at t = 0 are made at the reset).
+        self.edited = bool(probe.edits.pending)
         self._m = np.zeros(num_envs, dtype=np.int64)
         self._d = np.zeros(num_envs, dtype=np.int64)
-        self._wss: np.ndarray | None = None
+        # Each episode's workspace lives in its row (the kernel finds everything by offset;
+        # the sensing and plant stages MjData's sensordata by its address, unchanged).
+        self._wss: np.ndarray | None = np.zeros((num_envs, len(probe.ws)))
+        for env, row in zip(self.envs, self._wss, strict=True):
+            env._row = row
+        self._started = False
         self._obs = np.zeros((num_envs, 4))
         self._reward = np.zeros(num_envs)
         self._end = np.zeros(num_envs, dtype=np.int64)
@@ -144,16 +140,26 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs, _ = env.reset(seed=seed, options=dict(options) if options else None)
         ep = env._episode
         assert ep is not None
-        if self._wss is None or self._wss.shape[1] != len(ep.ws):
-            if self._wss is not None:
-                raise ValueError("the sub-environments' workspaces differ in layout")
-            self._wss = np.zeros((self.num_envs, len(ep.ws)))
-        # The episode's workspace moves into its row (the kernel finds everything by
-        # offset; the sensing stage by the address of MjData's sensordata, unchanged).
-        self._wss[i] = ep.ws
-        ep.ws = self._wss[i]
         self._m[i], self._d[i] = ep.ma, ep.da
         self._obs[i] = obs
+
+    def _period(self, j: slice, a: np.ndarray, active: np.ndarray) -> None:
+        """One control period of the sub-environments ``j``: the compiled step, the model
+        edits due (3D), then the estimates."""
+        assert self._wss is not None
+        m, d, wss, end = self._m[j], self._d[j], self._wss[j], self._end[j]
+        step_all(
+            m, d, wss, a[j], active[j], self.steps, self.scale, self.weights, self._obs[j],
+            self._reward[j], end, self._tau[j],
+        )  # fmt: skip
+        if self.edited:
+            for i in np.flatnonzero(active[j]) + (j.start or 0):
+                ep = self.envs[i]._episode
+                assert ep is not None
+                if ep.edits.pending:
+                    ep.edit(int(self._end[i]))
+        if self.estimated:
+            observe_all(m, d, wss, active[j], end, self._obs[j])
 
     def reset(
         self,
@@ -171,13 +177,14 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         for i, s in enumerate(seeds):
             self._restart(i, s, options)
         self._autoreset[:] = False
+        self._started = True
         infos = {"t": np.zeros(self.num_envs), "_t": np.ones(self.num_envs, dtype=bool)}
         return self._obs.copy(), infos
 
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        if self._wss is None:
+        if self._wss is None or not self._started:
             raise RuntimeError("call reset() before step()")
         resetting = self._autoreset.copy()
         for r in np.flatnonzero(resetting):
@@ -189,17 +196,9 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 ep = self.envs[i]._episode
                 assert ep is not None
                 ep.take_rng()
-                j = slice(i, i + 1)
-                step_all(
-                    self._m[j], self._d[j], self._wss[j], a[j], active[j], self.steps,
-                    self.scale, self.weights, self.estimated, self._obs[j], self._reward[j],
-                    self._end[j], self._tau[j],
-                )  # fmt: skip
+                self._period(slice(i, i + 1), a, active)
         else:
-            step_all(
-                self._m, self._d, self._wss, a, active, self.steps, self.scale, self.weights,
-                self.estimated, self._obs, self._reward, self._end, self._tau,
-            )  # fmt: skip
+            self._period(slice(0, self.num_envs), a, active)
         self._reward[resetting] = 0.0
         self._end[resetting] = 0
         terminated = active & np.isin(self._end, (1, 2, 3))
@@ -244,4 +243,4 @@ def make(num_envs: int, scenario: Scenario | str = "paper-fig2", **kwargs: Any) 
     )
 
 
-__all__ = ["ENDS", "SegwayVectorEnv", "make", "step_all"]
+__all__ = ["ENDS", "SegwayVectorEnv", "make", "observe_all", "step_all"]
