@@ -262,7 +262,7 @@ class ModelEdits:
 
     def cut(self, k: int, n: int) -> int:
         """``n`` physics steps from step ``k``, cut short at the next edit."""
-        return min(n, *(e[0] - k for e in self.pending[:1]))
+        return min(n, self.pending[0][0] - k) if self.pending else n
 
 
 def observes_estimate(scenario: Scenario, pipeline: workspace.Pipeline) -> bool:

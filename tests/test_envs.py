@@ -45,16 +45,25 @@ def test_the_id_is_registered_and_passes_gymnasiums_checker():
     check_env(sensed, skip_render_check=True)
 
 
-@pytest.mark.parametrize("name", ["paper-fig2", "noisy-imu-fig2", "motor-limits-fig2"])
-def test_the_env_steps_exactly_as_segway_mj_run(name, tmp_path):
+@pytest.mark.parametrize(
+    ("name", "duration"),
+    [
+        ("paper-fig2", 1.0),
+        ("noisy-imu-fig2", 1.0),
+        ("motor-limits-fig2", 1.0),
+        ("contact-fig2", 1.0),  # the 3D model: contact, two wheels, the heading controller
+        ("rider-steps-off", 5.5),  # 3D, its model edited mid-episode (off at 2 s, on at 5 s)
+    ],
+)
+def test_the_env_steps_exactly_as_segway_mj_run(name, duration, tmp_path):
     """An episode's torques, replayed by a controller through ``segway-mj run``, give
     the same log bit for bit: states, and the estimate the env observed."""
-    env = SegwayEnv(name, randomize=False, duration_s=1.0)
-    observations, states, torques, _ = episode(env)
-    assert len(torques) > 100
+    env = SegwayEnv(name, randomize=False, duration_s=duration)
+    observations, states, torques, info = episode(env)
+    assert info["end"] == "time_up" and len(torques) == round(duration / 0.001)
     np.save(tmp_path / "tau.npy", np.array(torques))
     log = tmp_path / "replay.mcap"
-    args = ["run", name, "--set", "duration_s=1.0", "--mcap", str(log)]
+    args = ["run", name, "--set", f"duration_s={duration}", "--mcap", str(log)]
     args += ["--controller", "segway_mj.envs.policy:Replay"]
     args += ["--set", f'controller.custom.path="{tmp_path / "tau.npy"}"']
     assert main(args) in (0, 1)
@@ -65,12 +74,15 @@ def test_the_env_steps_exactly_as_segway_mj_run(name, tmp_path):
     for j, field in enumerate(["theta", "theta_dot", "wheel_angle", "wheel_rate", "x", "v"]):
         assert np.array_equal(rows[field][1:n], s[:, j]), field
     obs = np.array(observations)[:n]
-    signals, _ = read_signals(log)
-    seen = ["est_theta", "est_theta_dot", "est_wheel_angle", "est_wheel_rate"]
+    logged, _ = read_signals(log)
+    seen, signals = ["est_theta", "est_theta_dot", "est_wheel_angle", "est_wheel_rate"], logged
     if "est_theta" not in signals:
         seen, signals = ["theta", "theta_dot", "wheel_angle", "wheel_rate"], rows
     for j, field in enumerate(seen):
         assert np.array_equal(signals[field][:n], obs[:, j]), field
+    if name == "rider-steps-off":  # the edits are in the log, where the scenario puts them
+        t, mass = rows["t"], logged["rider_mass"]
+        assert mass[(t > 2.001) & (t < 4.999)].max() < 1.0 < 59.0 < mass[t > 5.001].min()
 
 
 def test_seeded_resets_draw_the_initial_state_and_plant_within_the_ranges():
@@ -124,10 +136,31 @@ def _sync(n: int, **kw) -> gym.vector.SyncVectorEnv:
     return gym.vector.SyncVectorEnv([lambda: SegwayEnv(**kw) for _ in range(n)])
 
 
-@pytest.mark.parametrize("name", ["paper-fig2", "noisy-imu-fig2"])
-def test_the_vector_env_is_a_sync_vector_env_of_the_single_env_bit_for_bit(name):
+# A 3D scenario whose rider steps off and back on inside a 0.15 s episode.
+QUICK_EDITS = """name = "quick-edits"
+duration_s = 0.15
+
+[plant]
+model = "3d"
+
+[[world.rider_change]]
+t_s = 0.05
+mass_kg = 0.0
+
+[[world.rider_change]]
+t_s = 0.1
+mass_kg = 60.0
+"""
+
+
+@pytest.mark.parametrize("name", ["paper-fig2", "noisy-imu-fig2", "contact-fig2", "quick-edits"])
+def test_the_vector_env_is_a_sync_vector_env_of_the_single_env_bit_for_bit(name, tmp_path):
     """Gymnasium's vector contract (batched spaces, next-step autoreset, seeds s + i, infos
-    with masks), checked against its own SyncVectorEnv, through several autoresets."""
+    with masks), checked against its own SyncVectorEnv, through several autoresets; on
+    the 3D model too, with its model edited mid-episode."""
+    if name == "quick-edits":
+        name = str(tmp_path / "quick-edits.toml")
+        (tmp_path / "quick-edits.toml").write_text(QUICK_EDITS)
     kw = dict(scenario=name, duration_s=0.15, plant_ranges={"m": (60.0, 100.0)})
     vec = segway_mj.envs.vector.make(3, **kw)
     assert vec.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
@@ -215,14 +248,114 @@ def test_the_shipped_policy_balances_paper_fig2_under_check(capsys):
     assert "1 passed, 0 failed" in capsys.readouterr().out
 
 
-def test_a_3d_scenario_is_refused_in_one_line_not_run() -> None:
-    """The env steps the planar model only: a 3D scenario is a clear error (stepping it
-    with the planar driver would hand the kernel a plant stage it cannot read)."""
-    import gymnasium as gym
+def test_the_3d_model_passes_gymnasiums_checker(tmp_path):
+    check_env(SegwayEnv("contact-fig2", duration_s=0.5), skip_render_check=True)
+    (tmp_path / "quick-edits.toml").write_text(QUICK_EDITS)
+    check_env(SegwayEnv(str(tmp_path / "quick-edits.toml")), skip_render_check=True)
 
-    from segway_mj.scenario import ScenarioError
 
-    with pytest.raises(
-        ScenarioError, match=r"plant\.model: the Gymnasium environment runs the planar"
-    ):
-        gym.make("SegwayMJ-v0", scenario="contact-fig2")
+def test_a_random_policy_falls_early_on_the_3d_model():
+    env = SegwayEnv("contact-fig2")
+    env.action_space.seed(0)
+    lengths = []
+    for seed in range(5):
+        env.reset(seed=seed)
+        steps, info = 0, {}
+        while True:
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            steps += 1
+            if terminated or truncated:
+                break
+        assert terminated and info["end"] in ("fell", "left_rho1")
+        lengths.append(info["t"])
+    assert max(lengths) < 5.0  # of a 20 s scenario
+
+
+def test_a_fall_sideways_ends_a_3d_episode():
+    """push-sideways tips the Segway over sideways: its pitch, all the law sees, stays
+    upright, and the episode ends when the roll reaches 90°, as ``run``'s fall."""
+    from segway_mj.world.state import ROLL
+
+    env = SegwayEnv("push-sideways", randomize=False, duration_s=4.0)
+    obs, _ = env.reset()
+    rng = np.random.default_rng(0)
+    while True:
+        obs, reward, terminated, truncated, info = env.step(pd_actions(env, obs, rng))
+        if terminated or truncated:
+            break
+    assert terminated and info["end"] == "fell" and reward == 0.0
+    assert 1.0 < info["t"] < 4.0  # after the push at 1 s
+    assert abs(env._plant.state()[ROLL]) >= math.pi / 2 > abs(obs[0])
+    assert env.observation_space.contains(obs)
+
+
+def test_a_3d_simulation_that_blows_up_ends_the_episode_as_diverged(tmp_path):
+    (tmp_path / "blow.toml").write_text(
+        'name = "blow"\nduration_s = 1.0\n[plant]\nmodel = "3d"\n'
+        "[[world.push]]\nstart_s = 0.1\nend_s = 0.2\nfx_n = 1e300\n"
+    )
+    env = SegwayEnv(str(tmp_path / "blow.toml"), randomize=False)
+    obs, _ = env.reset()
+    rng = np.random.default_rng(0)
+    while True:
+        obs, reward, terminated, truncated, info = env.step(pd_actions(env, obs, rng))
+        if terminated or truncated:
+            break
+    assert terminated and info["end"] == "diverged" and reward == 0.0
+    assert 0.1 <= info["t"] < 0.2
+    assert env.observation_space.contains(obs)
+
+
+PAYLOAD = """name = "payload-drop"
+duration_s = 1.0
+
+[plant]
+model = "3d"
+
+[world.payload]
+mass_kg = 20.0
+drop_time_s = 0.2
+"""
+
+
+def _states(env: SegwayEnv, until: float | None = None) -> list:
+    obs, _ = env.reset(options={"randomize": False})
+    rng = np.random.default_rng(0)
+    states = [env._episode.state()]
+    while True:
+        obs, _, terminated, truncated, info = env.step(pd_actions(env, obs, rng))
+        states.append(env._episode.state())
+        if terminated or truncated or (until is not None and info["t"] >= until):
+            return states
+
+
+@pytest.mark.parametrize("name", ["rider-steps-off", "payload-drop"])
+def test_a_reset_undoes_the_3d_models_edits(name, tmp_path):
+    """A reset after the rider stepped off (or the payload dropped) starts from the
+    scenario's own model: the rider back on, the payload held up again; the episode is
+    then a fresh env's, bit for bit."""
+    if name == "payload-drop":
+        name = str(tmp_path / "payload-drop.toml")
+        (tmp_path / "payload-drop.toml").write_text(PAYLOAD)
+        kw, until = {}, 0.6
+    else:
+        kw, until = {"duration_s": 5.5}, 3.0
+    env, fresh = SegwayEnv(name, **kw), SegwayEnv(name, **kw)
+    plant = env._plant
+    pid = plant.payload_id
+    _states(env, until)
+    assert env._episode.k >= until * 1000
+    if pid < 0:
+        assert plant.rider_mass() < 1.0  # stepped off
+    else:  # released, and fallen onto the platform
+        assert plant.model.body_gravcomp[pid] == 0.0
+        assert plant.data.xpos[pid, 2] < fresh._plant.data.xpos[pid, 2] - 0.1
+    env.reset(options={"randomize": False})
+    fresh.reset(options={"randomize": False})
+    m, f = plant.model, fresh._plant.model
+    assert plant.rider_mass() == 60.0
+    for field in ("body_mass", "body_inertia", "body_subtreemass", "body_gravcomp",
+                  "actuator_gainprm", "actuator_biasprm", "dof_invweight0"):  # fmt: skip
+        assert np.array_equal(getattr(m, field), getattr(f, field)), field
+    assert np.array_equal(plant.data.qpos, fresh._plant.data.qpos)
+    assert np.array_equal(np.array(_states(env)), np.array(_states(fresh)))
