@@ -6,7 +6,7 @@
     python tools/bench.py memory [--runs 100000]       peak RSS of a long sweep
     python tools/bench.py map [--side 100]             one 10,000-run map, timed once
     python tools/bench.py laws [SCENARIO]              every built-in law's cost per step
-    python tools/bench.py gym [SCENARIO] [--envs 1 8 32] SegwayMJ-v0 vector env vs SyncVectorEnv
+    python tools/bench.py gym [SCENARIO...] [--envs 1 8 32] SegwayMJ-v0 vector env vs SyncVectorEnv
 
 Single runs: a scenario's closed loop on each path (the check path, the callback hook, MCAP
 and Rerun logging, a Python controller) against the same number of bare ``mj_step`` calls,
@@ -452,14 +452,15 @@ def laws_bench(name: str, repeat: int) -> int:
 def gym_bench(argv: list[str]) -> int:
     """Steps/s of SegwayMJ-v0: the vector env (one compiled call per step for all copies)
     against Gymnasium's SyncVectorEnv of the single env, the same actions (a PD feedback
-    in numpy, so the episodes last), autoresets included."""
+    in numpy, so the episodes last), autoresets included; the planar model (paper-fig2)
+    beside the 3D one (contact-fig2) by default."""
     import gymnasium as gym
 
     from segway_mj.envs.segway import SegwayEnv
     from segway_mj.envs.vector import SegwayVectorEnv
 
     ap = argparse.ArgumentParser(prog="bench.py gym")
-    ap.add_argument("scenario", nargs="?", default="paper-fig2")
+    ap.add_argument("scenarios", nargs="*", default=["paper-fig2", "contact-fig2"])
     ap.add_argument("--envs", type=int, nargs="+", default=[1, 8, 32])
     ap.add_argument("--steps", type=int, default=2000)
     a = ap.parse_args(argv)
@@ -472,14 +473,19 @@ def gym_bench(argv: list[str]) -> int:
             obs = env.step(act.astype(np.float32))[0]
         return n * steps / (time.perf_counter() - t0)
 
-    print(f"SegwayMJ-v0 on {a.scenario}, one step = one control period, steps/s (all envs):")
-    print(f"{'envs':>5s} {'vector env':>12s} {'SyncVectorEnv':>14s} {'ratio':>6s}")
+    print("SegwayMJ-v0, one step = one control period, steps/s (all envs): vector env, ")
+    print("SyncVectorEnv of the single env, their ratio")
+    head = "".join(f" | {name:>30s}" for name in a.scenarios)
+    print(f"{'envs':>5s}{head}")
     for n in a.envs:
-        vec = SegwayVectorEnv(n, a.scenario)
-        sync = gym.vector.SyncVectorEnv([lambda: SegwayEnv(a.scenario) for _ in range(n)])
-        rate(vec, n, 10)  # compiled before timing
-        v, s = rate(vec, n, a.steps), rate(sync, n, max(1, a.steps // 4))
-        print(f"{n:5d} {v:12,.0f} {s:14,.0f} {v / s:6.2f}")
+        cells = []
+        for name in a.scenarios:
+            vec = SegwayVectorEnv(n, name)
+            sync = gym.vector.SyncVectorEnv([lambda name=name: SegwayEnv(name) for _ in range(n)])
+            rate(vec, n, 10)  # compiled before timing
+            v, s = rate(vec, n, a.steps), rate(sync, n, max(1, a.steps // 4))
+            cells.append(f" | {v:11,.0f} {s:11,.0f} {v / s:6.2f}")
+        print(f"{n:5d}{''.join(cells)}")
     return 0
 
 
