@@ -473,7 +473,7 @@ def gym_bench(argv: list[str]) -> int:
             obs = env.step(act.astype(np.float32))[0]
         return n * steps / (time.perf_counter() - t0)
 
-    print("SegwayMJ-v0, one step = one control period, steps/s (all envs): vector env, ")
+    print("SegwayMJ-v0, one step = one control period, steps/s (all envs): vector env,")
     print("SyncVectorEnv of the single env, their ratio")
     head = "".join(f" | {name:>30s}" for name in a.scenarios)
     print(f"{'envs':>5s}{head}")
