@@ -466,15 +466,17 @@ def gym_bench(argv: list[str]) -> int:
     a = ap.parse_args(argv)
 
     def rate(env: Any, n: int, steps: int) -> float:
+        # CPU time of this process (both envs run on one thread): on a machine shared with
+        # other work, wall time measures the others' load as much as the env.
         obs, _ = env.reset(seed=0)
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(steps):
             act = np.clip((900.0 * obs[:, :1] + 150.0 * obs[:, 1:2]) / 400.0, -1, 1)
             obs = env.step(act.astype(np.float32))[0]
-        return n * steps / (time.perf_counter() - t0)
+        return n * steps / (time.process_time() - t0)
 
-    print("SegwayMJ-v0, one step = one control period, steps/s (all envs): vector env,")
-    print("SyncVectorEnv of the single env, their ratio")
+    print("SegwayMJ-v0, one step = one control period, steps per CPU second (all envs):")
+    print("vector env, SyncVectorEnv of the single env, their ratio")
     head = "".join(f" | {name:>30s}" for name in a.scenarios)
     print(f"{'envs':>5s}{head}")
     for n in a.envs:

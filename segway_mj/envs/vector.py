@@ -201,8 +201,9 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._period(slice(0, self.num_envs), a, active)
         self._reward[resetting] = 0.0
         self._end[resetting] = 0
-        terminated = active & np.isin(self._end, (1, 2, 3))
-        truncated = active & (self._end == 4)
+        end = self._end
+        terminated = active & (end >= 1) & (end <= 3)  # fell, left ρ1, diverged (ENDS)
+        truncated = active & (end == 4)
         self._autoreset = terminated | truncated
         k = self._wss[:, kn.K]
         infos: dict[str, Any] = {
