@@ -100,6 +100,9 @@ def test_a_stopped_study_resumes_and_keeps_every_finished_trial(small_suite, tmp
     assert proc.returncode == 128 + signal.SIGTERM, err
     kept = _complete_trials(db_path)
     assert 3 <= len(kept) < 200
+    with sqlite3.connect(db_path) as db:  # the stopped trial was told failed, not left running
+        states = {s for (s,) in db.execute("SELECT state FROM trials")}
+    assert states <= {"COMPLETE", "FAIL"}, states
     assert not (tmp_path / "t.toml").exists()  # no overlay from a stopped study
     more = len(kept) + 2
     done = subprocess.run([*cmd, "--trials", str(more)], env=env, cwd=tmp_path,

@@ -110,33 +110,24 @@ def run(
     check_controller(name)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study_name = study_name or f"{name}-{suite.name}"
-    study = optuna.create_study(
-        storage=storage,
-        study_name=study_name,
-        sampler=_sampler(sampler, seed),
-        direction="maximize",
-        load_if_exists=True,
-    )
+    with signals.held():  # the study's database is written whole or not at all
+        study = optuna.create_study(
+            storage=storage,
+            study_name=study_name,
+            sampler=_sampler(sampler, seed),
+            direction="maximize",
+            load_if_exists=True,
+        )
+        if not study.get_trials(deepcopy=False):
+            study.enqueue_trial(_defaults(name), user_attrs={"defaults": True})
     complete = optuna.trial.TrialState.COMPLETE
-    if not study.get_trials(deepcopy=False):
-        study.enqueue_trial(_defaults(name), user_attrs={"defaults": True})
     done = len(study.get_trials(deepcopy=False, states=(complete,)))
     todo = max(0, trials - done)
 
-    def objective(trial: Any) -> float:
-        params = _suggest(trial, name)
-        score = evaluate(name, params, suite, workers, client)
-        trial.set_user_attr("feasible", score != INFEASIBLE)
-        return score
-
-    def report(study: Any, trial: Any) -> None:
+    for _ in range(todo):
+        trial = _one_trial(study, name, suite, workers, client)
         if on_trial is not None and trial.value is not None:
             on_trial(trial.number, float(trial.value), float(study.best_value))
-
-    if todo:
-        # Ctrl-C / SIGTERM: Optuna marks the running trial failed and re-raises; the
-        # finished ones are in the database already, and the next call continues.
-        study.optimize(objective, n_trials=todo, callbacks=[report], catch=())
     finished = study.get_trials(deepcopy=False, states=(complete,))
     default_trials = [t for t in finished if t.user_attrs.get("defaults")]
     best = study.best_trial
@@ -149,6 +140,31 @@ def run(
         trials=len(finished),
         ran=todo,
     )
+
+
+def _one_trial(study: Any, name: str, suite: league.Suite, workers: int, client: Any) -> Any:
+    """Ask, evaluate, tell: the finished trial. Only the evaluation is open to a stop
+    signal: asking and telling write the study's database, and a signal that cut them
+    short (as Optuna's own ``optimize`` lets it) left its bookkeeping half done. A stopped
+    trial is told failed, so the database never keeps one running."""
+    trial = None
+    try:
+        with signals.held():
+            trial = study.ask()
+            params = _suggest(trial, name)
+        score = evaluate(name, params, suite, workers, client)
+        with signals.held():
+            trial.set_user_attr("feasible", score != INFEASIBLE)
+            frozen = study.tell(trial, score)
+            trial = None  # told: a signal raised on leaving the block finds nothing to undo
+        return frozen
+    except BaseException:
+        if trial is not None:
+            import optuna
+
+            with signals.held():
+                study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        raise
 
 
 def write_overlay(path: Path, name: str, outcome: Outcome, suite: league.Suite) -> None:
