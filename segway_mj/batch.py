@@ -3,10 +3,11 @@
 A built-in law (or any controller with a ``compiled()`` law) runs entirely in native code
 (:func:`segway_mj.native.kernel.advance`) with the GIL released, so the threads of one
 process keep every core busy and each run goes at the speed of a bare ``mj_step`` loop.
-What does not change between runs is computed once: runs that share plant parameters and
-timestep share one compiled model, and runs that also share a control period and LQR
-weights share one LQR design. A Python controller runs through :func:`segway_mj.sim.simulate`
-instead (one at a time per process: the sweep gives it a process per core). Results do not
+What does not change between runs is computed once: a thread edits its own copy of one
+compiled model to each run's plant (no compile per run), and runs that share plant
+parameters, a control period and LQR weights share one LQR design. A Python controller runs
+through :func:`segway_mj.sim.simulate` instead (one at a time per process: the sweep gives it
+a process per core). Results do not
 depend on the thread count: every run is computed alone, by the same code as a single run.
 """
 
@@ -28,7 +29,7 @@ from segway_mj.controllers import PPC, CompiledLaw, PPCGains
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
-from segway_mj.plant import Plant, compiled_model
+from segway_mj.plant import Plant, thread_model
 from segway_mj.result import RunStats
 from segway_mj.scenario import ControllerSpec, Scenario
 from segway_mj.sim import make_controller, simulate
@@ -179,7 +180,8 @@ def run_compiled(
     sc: Scenario, law: CompiledLaw, cancel: threading.Event | None = None
 ) -> RunSummary:
     """One run, natively, keeping its statistics only; safe to call from many threads."""
-    m = compiled_model(sc.plant, sc.timestep, sc.sensors.enabled, sc.motor)
+    # This thread's model edited to the run's plant: no compile per run (tested bit-equal).
+    m = thread_model(sc.plant, sc.timestep, sc.sensors.enabled, sc.motor)
     d = _data_for(m)
     ini, r = sc.initial, sc.plant.r
     mujoco.mj_resetDataKeyframe(m, d, 0)

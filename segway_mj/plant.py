@@ -141,6 +141,91 @@ def compiled_model(
     return load_model(params, timestep=timestep, sensors=sensors, motor=motor)
 
 
+@lru_cache(maxsize=32)
+def _base_model(
+    tau_max: float, timestep: float | None, sensors: bool, motor: MotorParams | None
+) -> mujoco.MjModel:
+    """The model every plant of this structure is edited from: the nominal plant, with what
+    changes the model's layout or its actuator (the torque limit, the motor) as asked."""
+    return load_model(PlantParams(tau_max=tau_max), timestep=timestep, sensors=sensors, motor=motor)
+
+
+class _Edited:
+    """A thread's own copy of a base model, edited in place to one plant at a time."""
+
+    def __init__(self, base: mujoco.MjModel) -> None:
+        m = self.model = copy.copy(base)
+        self.data = mujoco.MjData(m)  # mj_setConst's scratch
+        self.params: PlantParams | None = None
+        body = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)  # noqa: E731
+        geom = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)  # noqa: E731
+        self.chassis, self.wheel = body("chassis"), body("wheel")
+        self.column, self.handlebar, self.spoke = geom("column"), geom("handlebar"), geom("spoke")
+        self.rims = [geom("wheel_left"), geom("wheel_right")]
+        tendon = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, "rolling")
+        self.wraps = int(m.tendon_adr[tendon])
+        self.inertia_z = float(np.array(_template(MODEL_PATH).body("chassis").inertia)[2])
+
+    def set(self, p: PlantParams) -> mujoco.MjModel:
+        """Write every field :func:`load_model` derives from ``p``, then let MuJoCo recompute
+        what it derives from them (``mj_setConst``: subtree masses, inverse weights,
+        ``dof_M0``, bounding spheres and boxes, ...). The compiler's statistics that the
+        solver reads (``meaninertia``; ``meanmass`` with it) are computed as it computes
+        them; ``stat.center``/``extent``/``meansize`` stay the base's: only the viewer and
+        the free camera read them, and this model is never drawn."""
+        m = self.model
+        if p == self.params:
+            return m
+        m.opt.gravity[:] = [0.0, 0.0, -p.g]
+        m.body_pos[self.chassis] = [0.0, 0.0, p.r]
+        m.body_mass[self.chassis] = p.m
+        m.body_ipos[self.chassis] = [0.0, 0.0, p.l]
+        m.body_inertia[self.chassis] = [p.Ib, p.Ib, min(self.inertia_z, p.Ib)]
+        m.geom_pos[self.column] = [0.0, 0.0, p.l]
+        m.geom_size[self.column] = [0.06, 0.06, p.l]
+        m.geom_pos[self.handlebar] = [0.0, 0.0, 2.0 * p.l]
+        m.body_mass[self.wheel] = p.M
+        m.body_inertia[self.wheel] = [p.Iw / 2.0, p.Iw, p.Iw / 2.0]
+        for g in self.rims:
+            m.geom_size[g, 0] = p.r
+        m.geom_size[self.spoke] = [0.9 * p.r, 0.005, 0.02]
+        m.wrap_prm[self.wraps : self.wraps + 3] = [1.0, -p.r, -p.r]  # x, pitch, wheel
+        d = self.data
+        mujoco.mj_setConst(m, d)
+        # mj_setConst leaves M at qpos0 in ``d``, which the compiler's statistics read.
+        m.stat.meanmass = sum(float(x) for x in m.body_mass[1:]) / (m.nbody - 1)
+        diagonal = [float(d.M[int(a + n - 1)]) for a, n in zip(m.M_rowadr, m.M_rownnz, strict=True)]
+        m.stat.meaninertia = sum(diagonal, 0.0) / m.nv
+        self.params = p
+        return m
+
+
+_EDITED = threading.local()
+
+
+def thread_model(
+    params: PlantParams,
+    timestep: float | None = None,
+    sensors: bool = False,
+    motor: MotorParams | None = None,
+) -> mujoco.MjModel:
+    """The physics of :func:`compiled_model` ``(params, timestep, sensors, motor)``, bit for
+    bit (tested), in this thread's own model: a copy of a base model edited to ``params``
+    (tens of µs) instead of a compile (about a millisecond, with the GIL held). What a sweep
+    steps: its runs differ in plant values, not in the model's layout. The model is this
+    thread's, valid until its next call; never share it with another thread."""
+    if motor is not None and not motor.enabled:
+        motor = None
+    key = (params.tau_max, timestep, sensors, motor)
+    models: dict[tuple[object, ...], _Edited] = _EDITED.__dict__.setdefault("models", {})
+    edited = models.get(key)
+    if edited is None:
+        if len(models) >= 8:  # a sweep over the structure itself: keep a few
+            models.clear()
+        edited = models[key] = _Edited(_base_model(*key))
+    return edited.set(params)
+
+
 @dataclass(frozen=True)
 class Part:
     """One drawn shape of the model, in its body's frame (what Rerun and Foxglove draw).
