@@ -625,6 +625,7 @@ def _figures(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from segway_mj.studies import sweep as sweep_mod
+    from segway_mj.studies.results import iter_rows
 
     if args.cluster is not None:
         sweep_mod.check_cluster_address(args.cluster)
@@ -645,7 +646,7 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _need_matplotlib("--plot", args.plot)
         plot_path = sweep_mod.plot_path(args.plot, spec.name)
-    ids = sweep_mod.run_ids(spec)  # every run validated before anything is written
+    ids, made = sweep_mod.validated(spec)  # every run validated before anything is written
     if plot_path is not None and len(set(axes or spec.plot or spec.axes[:2])) < 2:
         raise ScenarioError(spec.source, "plot", "--plot needs two swept keys")
     output = args.output or Path("runs") / f"{spec.name}.parquet"
@@ -662,18 +663,22 @@ def _sweep(args: argparse.Namespace) -> int:
         runner = sweep_mod.local_runner(args.workers)
     try:
         parallel = 2 * len(client.nthreads()) if client is not None else args.workers
-        result = sweep_mod.run_sweep(spec, output, runner, workers=parallel, ids=ids)
+        result = sweep_mod.run_sweep(
+            spec, output, runner, workers=parallel, ids=ids, made=made, rows=False
+        )
     finally:
         if client is not None:
             client.close()
-    print(sweep_mod.summary_text(spec, result["rows"]))
+    del made
+    # The summary and the map read the results file a batch at a time: no sweep is held whole.
+    print(sweep_mod.summary_text(spec, iter_rows(output)))
     print(
         f"results           {output} ({result['done']} of {result['runs']} runs"
         + (f", {result['skipped']} already there" if result["skipped"] else "")
         + ")"
     )
-    if plot_path is not None and result["rows"]:
-        sweep_mod.plot(spec, result["rows"], plot_path, axes)
+    if plot_path is not None and result["done"]:
+        sweep_mod.plot(spec, iter_rows(output), plot_path, axes)
         print(f"map               {plot_path}")
     if result["interrupted"]:
         return _kept_after_stop()

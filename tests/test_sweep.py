@@ -570,3 +570,86 @@ def test_a_thread_reusing_its_mjdata_across_plants_gives_bit_identical_runs() ->
     fresh = [alone(sc) for sc in scs + scs[::-1]]
     np.testing.assert_equal(reused, fresh)  # NaN equals NaN; every other field bit for bit
     assert len({r["final_x"] for r in reused}) == len(scs)  # the plants did differ
+
+
+def test_the_summary_and_the_map_read_from_the_file_equal_those_of_the_rows(
+    tmp_path: Path,
+) -> None:
+    """The CLI prints and draws from the results file, a batch of rows at a time: the same
+    text and the same image as from every row in memory, across batch boundaries."""
+    from segway_mj.studies.results import iter_rows
+
+    spec = sweep_mod.load(write(tmp_path, SPEC.replace("duration_s=6", "duration_s=1.5")))
+    out = tmp_path / "s.parquet"
+    result = sweep_mod.run_sweep(spec, out, sweep_mod.local_runner(1), progress=False)
+    rows = result["rows"]
+    text = sweep_mod.summary_text(spec, rows)
+    assert sweep_mod.summary_text(spec, iter_rows(out, batch_size=2)) == text
+    assert f"{len(rows)} runs" in text
+    images = []
+    for source in (rows, iter_rows(out, batch_size=4)):
+        fig = sweep_mod.draw_map(spec, source)
+        fig.canvas.draw()
+        images.append(np.asarray(fig.canvas.buffer_rgba()).copy())
+    np.testing.assert_array_equal(images[0], images[1])
+    assert sweep_mod.run_sweep(spec, out, sweep_mod.local_runner(1), progress=False,
+                               rows=False)["rows"] == []  # fmt: skip
+
+
+def test_scenarios_kept_from_validation_give_the_rows_of_scenarios_made_again(
+    tmp_path: Path,
+) -> None:
+    spec = sweep_mod.load(write(tmp_path, SPEC.replace("duration_s=6", "duration_s=1.5")))
+    ids, made = sweep_mod.validated(spec)
+    assert ids == sweep_mod.run_ids(spec) and sorted(made) == list(range(len(spec.points)))
+    assert sweep_mod.validated(spec, keep=len(spec.points) - 1)[1] == {}  # too many: none kept
+    kept = sweep_mod.run_sweep(spec, tmp_path / "a.parquet", sweep_mod.local_runner(0),
+                               progress=False, workers=2, ids=ids, made=made)  # fmt: skip
+    again = sweep_mod.run_sweep(spec, tmp_path / "b.parquet", sweep_mod.local_runner(0),
+                                progress=False, workers=2, ids=ids, made={})  # fmt: skip
+    same(kept["rows"], again["rows"])
+    assert made == {}  # each kept scenario was handed to its run and let go
+
+
+def test_the_merge_one_piece_at_a_time_writes_the_table_of_the_merge_in_memory(
+    tmp_path: Path,
+) -> None:
+    """A previous run's rows and parts finished out of order, merged one piece at a time,
+    give the very table (columns, types, order, metadata) of the merge in memory; pieces that
+    interleave are merged in memory, in run order."""
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from segway_mj.studies import results
+
+    spec = sweep_mod.load(write(tmp_path, SPEC.replace("duration_s=6", "duration_s=1")))
+    full = sweep_mod.run_sweep(spec, tmp_path / "full.parquet", sweep_mod.local_runner(1),
+                               progress=False)  # fmt: skip
+    rows, ids = full["rows"], [r["run_id"] for r in full["rows"]]
+    order = {rid: i for i, rid in enumerate(ids)}
+    old = [{k: v for k, v in r.items() if k != "expect_failures"} for r in rows[:3]]
+    tables = {}
+    for stream in (True, False):
+        folder = tmp_path / str(stream)
+        folder.mkdir()
+        out = folder / "s.parquet"
+        sweep_mod.write_results(out, spec, old, complete=False)  # a file older than a column
+        for piece in (rows[6:9], rows[3:6]):  # the later chunk finished first
+            results.write_part(out, piece)
+        assert sweep_mod.merge_results(out, spec, order, stream=stream) == 9
+        assert not sweep_mod.parts_dir(out).exists()
+        tables[stream] = pq.read_table(out)
+    assert tables[True].schema.equals(tables[False].schema, check_metadata=True)
+    np.testing.assert_equal(tables[True].to_pylist(), tables[False].to_pylist())  # NaN == NaN
+    assert tables[True].column("run_id").to_pylist() == ids[:9]
+    assert tables[True].schema.metadata[b"segway_mj.complete"] == b"true"
+
+    out = tmp_path / "mixed.parquet"
+    for piece in (rows[0:9:2], rows[1:9:2]):  # interleaved: merged in memory
+        results.write_part(out, piece)
+    assert results.merge_in_order(out, "run_id", order, lambda n: {}) is None
+    assert sweep_mod.parts_dir(out).is_dir()  # nothing written, nothing removed
+    sweep_mod.merge_results(out, spec, order)
+    assert pq.read_table(out).column("run_id").to_pylist() == ids[:9]
+    shutil.rmtree(sweep_mod.parts_dir(out), ignore_errors=True)

@@ -253,13 +253,19 @@ def _sweep_file(folder: Path, runs: int, duration: float, *, plants: bool = True
     return path
 
 
-def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> tuple[dict[str, Any], int]:
+def _sweep_cases(
+    spec_path: Path, scs: list[Any], out: Path, cores: int
+) -> tuple[dict[str, Any], int]:
     """The sweep engine's ways to run ``scs``, the open-loop rollout ceiling last; and the
-    physics steps the closed loops take (a run that falls or diverges stops early)."""
+    physics steps the closed loops take (a run that falls or diverges stops early).
+
+    ``segway-mj sweep`` is the command's ``main`` in this process (validation, the runs,
+    the parts, the merge, the summary read from the file: the target's rate); the same
+    command in a fresh process adds the interpreter's start-up and the imports (wall time,
+    beside it)."""
     from mujoco import rollout
 
     from segway_mj.batch import simulate_batch
-    from segway_mj.studies import sweep as sweep_mod
 
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     models, states = [], []
@@ -281,14 +287,23 @@ def _sweep_cases(spec: Any, scs: list[Any], out: Path, cores: int) -> tuple[dict
         closed += run.stats.steps
     datas = [mujoco.MjData(models[0]) for _ in range(cores)]
 
+    command = ["sweep", str(spec_path), "-o", str(out)]
+
     def cli_sweep() -> None:
         out.unlink(missing_ok=True)
-        sweep_mod.run_sweep(spec, out, sweep_mod.local_runner(0), progress=False, workers=cores)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            assert cli_main(command) == 0
+
+    def fresh_process() -> None:
+        out.unlink(missing_ok=True)
+        subprocess.run([sys.executable, "-m", "segway_mj.cli", *command], check=True,
+                       capture_output=True)  # fmt: skip
 
     cases = {
         "batch engine, sequential (1 thread)": lambda: simulate_batch(scs, nthread=1),
         f"batch engine, every core ({cores} threads)": lambda: simulate_batch(scs, nthread=0),
         "segway-mj sweep (results written)": cli_sweep,
+        "  the same, a fresh process (wall time)": fresh_process,
         f"mujoco.rollout open loop ({cores} threads): ceiling": lambda: rollout.rollout(
             models, datas, state, control
         ),
@@ -301,18 +316,19 @@ def sweep_bench(sizes: list[int], duration: float, repeat: int, plants: bool = T
     from segway_mj.studies import sweep as sweep_mod
 
     cores = os.cpu_count() or 1
+    loads = os.getloadavg()
     keys = "plant.m x plant.l" if plants else "theta(0) x zeta(0), one plant"
     print(f"sweeps of paper-fig2 over {keys} ({duration:g} s at 1 kHz), {cores} cores")
     print(f"{'runs':>6s} {'case':44s} {'steps/s':>10s} {'/ceiling':>9s} {'/sequential':>12s}")
     with tempfile.TemporaryDirectory() as tmp:
         for runs in sizes:
-            spec = sweep_mod.load(_sweep_file(Path(tmp), runs, duration, plants=plants))
-            scs = sweep_mod.scenarios(spec)
+            spec_path = _sweep_file(Path(tmp), runs, duration, plants=plants)
+            scs = sweep_mod.scenarios(sweep_mod.load(spec_path))
             steps = sum(sc.steps for sc in scs)
             out = Path(tmp) / f"bench-{runs}.parquet"
             simulate_batch(scs[:2], nthread=1)  # compiled code loaded before timing
             reps = repeat if runs <= 512 else 1
-            cases, closed = _sweep_cases(spec, scs, out, cores)
+            cases, closed = _sweep_cases(spec_path, scs, out, cores)
             rates = {
                 case: (steps if "ceiling" in case else closed) / t
                 for case, t in _best_of_rounds(cases, reps).items()
@@ -321,7 +337,9 @@ def sweep_bench(sizes: list[int], duration: float, repeat: int, plants: bool = T
             seq = rates[next(iter(cases))]
             for case, r in rates.items():
                 print(f"{runs:6d} {case:44s} {r:10.0f} {r / ceiling:9.2f} {r / seq:12.2f}")
-    print("(targets: segway-mj sweep >= 0.9 of the ceiling, >= 1.9x sequential on 2 cores)")
+    print("(targets: segway-mj sweep >= 0.9 of the ceiling, >= 1.9x sequential on 2 cores;")
+    print(" load average before and after: " + ", ".join(f"{x:.2f}" for x in loads)
+          + f" / {', '.join(f'{x:.2f}' for x in os.getloadavg())})")  # fmt: skip
     return 0
 
 

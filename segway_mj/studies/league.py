@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
-import shutil
 import statistics
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -26,6 +25,7 @@ from segway_mj import scenario as scenario_mod
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.outputs import atomic_output
 from segway_mj.scenario import SCENARIO_DIR, Scenario, ScenarioError
+from segway_mj.studies import results
 
 SUITE_DIR = SCENARIO_DIR / "suites"
 DEFAULT_CONTROLLERS = tuple(LAWS)
@@ -281,41 +281,19 @@ def _f(v: float, digits: int) -> str:
 # ---------------------------------------------------------------- running, resumable
 
 
-def parts_dir(output: Path) -> Path:
-    return output.with_name(output.name + ".parts")
+parts_dir = results.parts_dir
+_WHAT = "league results file"
 
 
 def stored_rows(output: Path) -> list[dict[str, Any]]:
     """The rows of ``output`` and of its unmerged parts (a stopped league's)."""
-    import pyarrow.parquet as pq
-
-    paths = [output] if output.is_file() else []
-    if parts_dir(output).is_dir():
-        paths += sorted(parts_dir(output).glob("*.parquet"))
-    rows: list[dict[str, Any]] = []
-    for path in paths:
-        try:
-            rows += pq.read_table(path).to_pylist()
-        except Exception as exc:
-            raise ScenarioError(str(path), "file", f"not a league results file ({exc})") from None
-    return rows
-
-
-def _write_part(output: Path, index: int, rows: list[dict[str, Any]]) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    folder = parts_dir(output)
-    folder.mkdir(parents=True, exist_ok=True)
-    with atomic_output(folder / f"{index:08d}.parquet") as tmp:
-        pq.write_table(pa.Table.from_pylist(rows), tmp)
+    return results.stored_rows(output, _WHAT)
 
 
 def merge(output: Path, suite: Suite, all_jobs: Sequence[Job]) -> list[dict[str, Any]]:
     """Write ``output`` (atomically) from what it held and the parts, in league order, keep
     only rows of these jobs, then drop the parts; returns the rows."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
     order = {(j.entrant, j.run, scenario_id(j)): i for i, j in enumerate(all_jobs)}
     seen: dict[tuple[str, str, str], dict[str, Any]] = {}
@@ -330,9 +308,7 @@ def merge(output: Path, suite: Suite, all_jobs: Sequence[Job]) -> list[dict[str,
         b"segway_mj.complete": b"true" if len(rows) == len(all_jobs) else b"false",
         b"segway_mj.score": SCORE_DEFINITION.encode(),
     }
-    with atomic_output(output) as tmp:
-        pq.write_table(table.replace_schema_metadata(meta), tmp)
-    shutil.rmtree(parts_dir(output), ignore_errors=True)
+    results.replace(output, table, meta)
     return rows
 
 
@@ -365,7 +341,7 @@ def run_league(
         for index, row in enumerate(_execute(todo, workers or os.cpu_count() or 1), 1):
             rows.append(row)
             if output is not None:
-                _write_part(output, index, [row])
+                results.write_part(output, [row], index)
             finished += 1
             if on_row is not None:
                 on_row(finished, len(all_jobs))

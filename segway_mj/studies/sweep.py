@@ -10,10 +10,9 @@ import math
 import multiprocessing as mp
 import os
 import re
-import shutil
 import threading
 import tomllib
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from concurrent.futures import (
     FIRST_COMPLETED,
     Future,
@@ -38,6 +37,7 @@ from segway_mj.batch import (
 )
 from segway_mj.outputs import atomic_output, check_output
 from segway_mj.scenario import Expect, Scenario, ScenarioError
+from segway_mj.studies import results
 
 SWEEP_DIR = scenario_mod.SCENARIO_DIR / "sweeps"
 # A bound on one sweep's runs: days of work at any duration, and points that fit in memory.
@@ -233,6 +233,24 @@ def scenarios(sweep: Sweep) -> list[Scenario]:
 def run_ids(sweep: Sweep) -> list[str]:
     """Every run's :func:`run_id`, in order: validates every run, keeps none of them."""
     return [run_id(sc) for sc in iter_scenarios(sweep)]
+
+
+# Scenarios of a sweep this small are kept from its validation for its runs (about 5 KB
+# each: 20 MB at most) rather than made a second time; a longer sweep makes them again
+# chunk by chunk, holding a few chunks of them.
+KEEP_MADE = 4096
+
+
+def validated(sweep: Sweep, keep: int = KEEP_MADE) -> tuple[list[str], dict[int, Scenario]]:
+    """:func:`run_ids`, and the scenarios made on the way (index → scenario) when the sweep
+    has at most ``keep`` runs (else none): :func:`run_sweep` runs those as they are."""
+    ids, made = [], {}
+    small = len(sweep.points) <= keep
+    for i, sc in enumerate(iter_scenarios(sweep)):
+        ids.append(run_id(sc))
+        if small:
+            made[i] = sc
+    return ids, made
 
 
 def run_id(sc: Scenario) -> str:
@@ -439,49 +457,29 @@ def cluster_runner(address: str, timeout: float = 10.0) -> tuple[Runner, Any]:
 # ---------------------------------------------------------------- results
 
 
-def _table(sweep: Sweep, rows: list[dict[str, Any]], complete: bool) -> Any:
-    import pyarrow as pa
-
-    table = pa.Table.from_pylist(rows) if rows else pa.table({})
-    meta = {
+def _meta(sweep: Sweep, complete: bool) -> dict[bytes, bytes]:
+    return {
         b"segway_mj.studies.sweep": sweep.text.encode(),
         b"segway_mj.sweep_source": sweep.source.encode(),
         b"segway_mj.complete": b"true" if complete else b"false",
         b"segway_mj.runs": str(len(sweep.points)).encode(),
     }
-    return table.replace_schema_metadata({**(table.schema.metadata or {}), **meta})
 
 
-def parts_dir(output: Path) -> Path:
-    """Where a running sweep keeps its finished chunks (one Parquet file each) until they are
-    merged into ``output``; a killed sweep's parts are merged by the next run."""
-    return output.with_name(output.name + ".parts")
-
-
-def _write_part(output: Path, rows: list[dict[str, Any]]) -> None:
+def _table(sweep: Sweep, rows: list[dict[str, Any]], complete: bool) -> Any:
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
-    folder = parts_dir(output)
-    folder.mkdir(parents=True, exist_ok=True)
-    index = 1 + max((int(p.stem) for p in folder.glob("*.parquet") if p.stem.isdigit()), default=0)
-    with atomic_output(folder / f"{index:08d}.parquet") as tmp:
-        pq.write_table(pa.Table.from_pylist(rows), tmp)
+    table = pa.Table.from_pylist(rows) if rows else pa.table({})
+    meta = {**(table.schema.metadata or {}), **_meta(sweep, complete)}
+    return table.replace_schema_metadata(meta)
+
+
+parts_dir = results.parts_dir
 
 
 def stored_tables(output: Path) -> list[Any]:
     """The results file's table (if any) and every finished part's, unmerged."""
-    import pyarrow.parquet as pq
-
-    tables = []
-    paths = [output] if output.is_file() else []
-    paths += sorted(parts_dir(output).glob("*.parquet")) if parts_dir(output).is_dir() else []
-    for path in paths:
-        try:
-            tables.append(pq.read_table(path))
-        except Exception as exc:
-            raise ScenarioError(str(path), "file", f"not a results file ({exc})") from None
-    return tables
+    return results.stored_tables(output)
 
 
 def merge_results(
@@ -490,13 +488,25 @@ def merge_results(
     order: Mapping[str, int],
     *,
     expects: Mapping[str, Expect] | None = None,
+    stream: bool = True,
 ) -> int:
     """Write ``output`` from its previous rows and the finished parts, in the sweep's run
     order (``order``: run id → index), replaced atomically; then remove the parts. With
     ``expects`` (run id → its ``[expect]``), the ``[expect]`` columns are recomputed.
-    Returns the number of rows."""
+    Returns the number of rows.
+
+    The pieces of a sweep (its chunks, the rows of a previous run) are each in run order and
+    do not interleave: they are written one after another, holding one piece at a time
+    (``stream``); anything else (an extended grid, recomputed columns) is merged in memory.
+    """
     import pyarrow as pa
-    import pyarrow.parquet as pq
+
+    if stream and expects is None:
+        n = results.merge_in_order(
+            output, "run_id", order, lambda rows: _meta(sweep, complete=rows == len(order))
+        )
+        if n is not None:
+            return n
 
     tables = [t.replace_schema_metadata(None) for t in stored_tables(output) if t.num_rows]
     if tables:
@@ -508,16 +518,7 @@ def merge_results(
         table = table.take(sorted(range(len(ids)), key=lambda i: order.get(ids[i], len(order))))
     else:
         table = pa.table({})
-    complete = table.num_rows == len(order)
-    meta = {
-        b"segway_mj.studies.sweep": sweep.text.encode(),
-        b"segway_mj.sweep_source": sweep.source.encode(),
-        b"segway_mj.complete": b"true" if complete else b"false",
-        b"segway_mj.runs": str(len(sweep.points)).encode(),
-    }
-    with atomic_output(output) as tmp:
-        pq.write_table(table.replace_schema_metadata(meta), tmp)
-    shutil.rmtree(parts_dir(output), ignore_errors=True)
+    results.replace(output, table, _meta(sweep, complete=table.num_rows == len(order)))
     return int(table.num_rows)
 
 
@@ -530,17 +531,7 @@ def write_results(path: Path, sweep: Sweep, rows: list[dict[str, Any]], complete
 
 
 def read_results(path: Path) -> tuple[list[dict[str, Any]], dict[str, str]]:
-    import pyarrow.parquet as pq
-
-    try:
-        table = pq.read_table(path)
-    except Exception as exc:
-        raise ScenarioError(str(path), "file", f"not a results file ({exc})") from None
-    meta = {
-        k.decode(): v.decode()
-        for k, v in (table.schema.metadata or {}).items()
-        if k.startswith(b"segway_mj.")
-    }
+    table, meta = results.read(path)
     return table.to_pylist(), meta
 
 
@@ -642,7 +633,9 @@ def resume_state(sweep: Sweep, output: Path, ids: Sequence[str]) -> tuple[set[st
         except Exception as exc:
             raise ScenarioError(str(output), "file", f"not a results file ({exc})") from None
         old_text = meta.get(b"segway_mj.studies.sweep", b"").decode()
-    stored = [t.column("run_id").to_pylist() for t in stored_tables(output) if t.num_rows]
+    # Only the ids are read: resuming a long sweep does not load its results.
+    tables = results.stored_tables(output, columns=["run_id"])
+    stored = [t.column("run_id").to_pylist() for t in tables]
     previous = [rid for column in stored for rid in column]
     if not previous:
         return set(), None
@@ -698,6 +691,8 @@ def run_sweep(
     progress: bool = True,
     workers: int = 1,
     ids: Sequence[str] | None = None,
+    made: dict[int, Scenario] | None = None,
+    rows: bool = True,
 ) -> dict[str, Any]:
     """Run what ``output`` does not hold yet; returns counts and the results' rows.
 
@@ -705,16 +700,21 @@ def run_sweep(
     merged into ``output`` when the sweep ends, is stopped (Ctrl-C, SIGTERM) or fails, or,
     after a SIGKILL, when the same command runs again and resumes. Scenarios are made chunk
     by chunk, so a sweep of any size holds a few chunks of them and of their summaries.
+    ``ids`` and ``made``: what :func:`validated` gave (each run's id; scenarios already made,
+    taken from ``made`` as they run). ``rows=False`` returns no rows (``"rows"`` is empty):
+    read them from ``output`` (:func:`summary_of_file` streams them).
     """
     from segway_mj.progress import Progress
 
-    ids = list(ids) if ids is not None else run_ids(sweep)
+    if ids is None:
+        ids, made = validated(sweep)
+    ids = list(ids)
     order = {rid: i for i, rid in enumerate(ids)}
     done, note = resume_state(sweep, output, ids)
     recompute = note is not None
     todo = [i for i, rid in enumerate(ids) if rid not in done]
     size = chunk_size(sweep, len(todo), workers)  # ``workers``: how many chunks run at once
-    maker = _Maker(sweep)
+    maker = _Maker(sweep, made)
     in_flight: dict[int, tuple[list[int], list[Scenario]]] = {}
 
     def chunks() -> Chunks:
@@ -740,7 +740,7 @@ def run_sweep(
                 row(sweep, sweep.points[i], sc, s, ids[i])
                 for i, sc, s in zip(idx, scs, summaries, strict=True)
             ]
-            _write_part(output, rows)
+            results.write_part(output, rows)
             finished += len(summaries)
             written += 1
             bar.show(finished, f"{written} of {total_chunks} chunks written")
@@ -754,19 +754,22 @@ def run_sweep(
         "done": n_rows,
         "skipped": len(ids) - len(todo),
         "interrupted": interrupted,
-        "rows": read_results(output)[0],
+        "rows": read_results(output)[0] if rows else [],
     }
 
 
 class _Maker:
     """Makes the scenario of any run of a sweep (the base file read once)."""
 
-    def __init__(self, sweep: Sweep) -> None:
+    def __init__(self, sweep: Sweep, made: dict[int, Scenario] | None = None) -> None:
         self.sweep = sweep
+        self.made = made if made is not None else {}
         self.path = scenario_mod.resolve_path(sweep.base)
         self.text, self.raw = scenario_mod.read_toml(self.path)
 
     def make(self, i: int) -> Scenario:
+        if i in self.made:
+            return self.made.pop(i)  # released as it runs
         sw = self.sweep
         return scenario_mod.load_raw(
             copy.deepcopy(self.raw),
@@ -821,47 +824,63 @@ def map_class(r: Mapping[str, Any]) -> int:
     return 3 if kind == "diverged" else 2
 
 
-def summary_text(sweep: Sweep, rows: list[dict[str, Any]]) -> str:
-    """The table printed after a sweep: outcome counts, ``[expect]`` counts, the extremes."""
-    n = len(rows)
-    ok = [r for r in rows if outcome(r) == "balanced"]
-    div = [r for r in rows if outcome(r) == "diverged"]
-    left = [r for r in rows if outcome(r) == "left rho1"]
+def summary_text(sweep: Sweep, rows: Iterable[Mapping[str, Any]]) -> str:
+    """The table printed after a sweep: outcome counts, ``[expect]`` counts, the extremes.
+
+    One pass over ``rows`` (a list, or :func:`segway_mj.studies.results.iter_rows` of the
+    results file), holding only the counts and the few rows it names."""
+    n = good = misses = n_ok = n_div = n_left = 0
+    kinds: dict[str, int] = {}
+    fast = slow = peak = None
+    div: list[Mapping[str, Any]] = []
+    for r in rows:
+        n += 1
+        kind = outcome(r)
+        good += passes(r)
+        for k in dict.fromkeys(failure_kinds(r)):
+            kinds[k] = kinds.get(k, 0) + 1
+        if kind == "balanced":
+            n_ok += 1
+            misses += not passes(r)
+            # Strict comparisons: the first of equal runs is named, as min() and max() do.
+            if fast is None or r["settle_time"] < fast["settle_time"]:
+                fast = r
+            if slow is None or r["settle_time"] > slow["settle_time"]:
+                slow = r
+            if peak is None or r["peak_abs_tau"] > peak["peak_abs_tau"]:
+                peak = r
+        elif kind == "diverged":
+            n_div += 1
+            if len(div) < 5:
+                div.append(r)
+        elif kind == "left rho1":
+            n_left += 1
     lines = [
-        f"{sweep.name}: {n} runs — {len(ok)} balanced inside rho1, {len(div)} stopped "
-        f"(diverged or fell), {len(left)} left the envelope, "
-        f"{n - len(ok) - len(div) - len(left)} did not settle"
+        f"{sweep.name}: {n} runs — {n_ok} balanced inside rho1, {n_div} stopped "
+        f"(diverged or fell), {n_left} left the envelope, "
+        f"{n - n_ok - n_div - n_left} did not settle"
     ]
-    good = sum(passes(r) for r in rows)
-    misses = sum(not passes(r) for r in ok)
     lines.append(
         f"  [expect] of {_base_name(sweep.base)}: {good} of {n} runs meet it, "
         f"{n - good} miss it ({misses} of them balanced)"
     )
-    kinds: dict[str, int] = {}
-    for r in rows:
-        for k in dict.fromkeys(failure_kinds(r)):
-            kinds[k] = kinds.get(k, 0) + 1
     if kinds:
         common = sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0]))
         lines.append("  missed: " + ", ".join(f"{k} in {c}" for k, c in common))
 
-    def where(r: dict[str, Any]) -> str:
+    def where(r: Mapping[str, Any]) -> str:
         return ", ".join(
             f"{k}={r[k]:g}" if isinstance(r[k], float) else f"{k}={r[k]}" for k in sweep.axes
         )
 
-    if ok:
-        fast = min(ok, key=lambda r: r["settle_time"])
-        slow = max(ok, key=lambda r: r["settle_time"])
+    if fast is not None and slow is not None and peak is not None:
         lines.append(f"  fastest settle {fast['settle_time']:.2f} s at {where(fast)}")
         lines.append(f"  slowest settle {slow['settle_time']:.2f} s at {where(slow)}")
-        peak = max(ok, key=lambda r: r["peak_abs_tau"])
         lines.append(f"  largest peak |tau| {peak['peak_abs_tau']:.0f} N·m at {where(peak)}")
-    for r in div[:5]:
+    for r in div:
         lines.append(f"  diverged ({r['reason']} at {r['failure_time']:.2f} s) at {where(r)}")
-    if len(div) > 5:
-        lines.append(f"  ... and {len(div) - 5} more diverged")
+    if n_div > 5:
+        lines.append(f"  ... and {n_div - 5} more diverged")
     return "\n".join(lines)
 
 
@@ -878,14 +897,30 @@ def _settle_label(rows: list[dict[str, Any]]) -> str:
 
 
 def plot(
-    sweep: Sweep, rows: list[dict[str, Any]], path: Path, axes: tuple[str, str] | None = None
+    sweep: Sweep,
+    rows: Iterable[Mapping[str, Any]],
+    path: Path,
+    axes: tuple[str, str] | None = None,
 ) -> None:
     """Outcome and settle-time maps over two swept keys (one row per value of any other
     swept key), saved to ``path`` in the format its suffix names (default PNG)."""
     _save(draw_map(sweep, rows, axes), sweep, path)
 
 
-def draw_map(sweep: Sweep, rows: list[dict[str, Any]], axes: tuple[str, str] | None = None) -> Any:
+# What the map reads of a run, besides its swept values.
+_MAP_FIELDS = ("diverged", "envelope_kept", "settle_time", "passes_expect", "settle_band")
+
+
+def _map_rows(sweep: Sweep, rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """The few fields of every run that the map draws (a results file is read once, a batch
+    of whole rows at a time)."""
+    keep = (*sweep.axes, *_MAP_FIELDS)
+    return [{k: r[k] for k in keep if k in r} for r in rows]
+
+
+def draw_map(
+    sweep: Sweep, rows: Iterable[Mapping[str, Any]], axes: tuple[str, str] | None = None
+) -> Any:
     """The figure of ``plot``: heatmaps for a grid, scatter plots for random samples."""
     import matplotlib
 
@@ -901,12 +936,13 @@ def draw_map(sweep: Sweep, rows: list[dict[str, Any]], axes: tuple[str, str] | N
         if shown & set(group):
             shown |= set(group)
     others = [k for k in sweep.axes if k not in shown]
+    cells = _map_rows(sweep, rows)
     if not sweep.grid_points:
-        return _scatter(sweep, rows, xk, yk)
-    facets = sorted({tuple(r[k] for k in others) for r in rows}, key=str) or [()]
-    xs = sorted({r[xk] for r in rows}, key=_sort)
-    ys = sorted({r[yk] for r in rows}, key=_sort)
-    settled = [r["settle_time"] for r in rows if success(r)]
+        return _scatter(sweep, cells, xk, yk)
+    facets = sorted({tuple(r[k] for k in others) for r in cells}, key=str) or [()]
+    xs = sorted({r[xk] for r in cells}, key=_sort)
+    ys = sorted({r[yk] for r in cells}, key=_sort)
+    settled = [r["settle_time"] for r in cells if success(r)]
     vmin, vmax = (min(settled), max(settled)) if settled else (0.0, 1.0)
     fig, grid = plt.subplots(
         len(facets), 2, figsize=(11, 3.8 * len(facets) + 0.6), squeeze=False, layout="constrained"
@@ -915,7 +951,7 @@ def draw_map(sweep: Sweep, rows: list[dict[str, Any]], axes: tuple[str, str] | N
     for (ax_ok, ax_settle), facet in zip(grid, facets, strict=True):
         outcome_map = np.full((len(ys), len(xs)), np.nan)
         settle = np.full((len(ys), len(xs)), np.nan)
-        for r in rows:
+        for r in cells:
             if tuple(r[k] for k in others) != facet:
                 continue
             i, j = ys.index(r[yk]), xs.index(r[xk])
@@ -935,7 +971,7 @@ def draw_map(sweep: Sweep, rows: list[dict[str, Any]], axes: tuple[str, str] | N
             settle, origin="lower", cmap="viridis", aspect="auto", vmin=vmin, vmax=vmax
         )  # one scale across facets: comparable
         if np.isfinite(settle).any():
-            fig.colorbar(im, ax=ax_settle, label=_settle_label(rows))
+            fig.colorbar(im, ax=ax_settle, label=_settle_label(cells))
         label = ", ".join(f"{k} = {v}" for k, v in zip(others, facet, strict=True))
         ax_ok.set_title("outcome" + (f" — {label}" if label else ""), fontsize=9)
         ax_settle.set_title(
@@ -946,7 +982,7 @@ def draw_map(sweep: Sweep, rows: list[dict[str, Any]], axes: tuple[str, str] | N
             ax.set_yticks(range(len(ys)), [_fmt(v) for v in ys], fontsize=8)
             ax.set_xlabel(_axis_label(xk))
             ax.set_ylabel(_axis_label(yk))
-    _legend(fig, rows)
+    _legend(fig, cells)
     return fig
 
 

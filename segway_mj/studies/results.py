@@ -1,0 +1,170 @@
+"""Resumable results on disk: finished parts beside a Parquet file, merged into it in order."""
+
+from __future__ import annotations
+
+import itertools
+import shutil
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from segway_mj.outputs import atomic_output
+from segway_mj.scenario import ScenarioError
+
+
+def parts_dir(output: Path) -> Path:
+    """Where a running study keeps its finished parts (one Parquet file each) until they are
+    merged into ``output``; a killed study's parts are merged by the next run."""
+    return output.with_name(output.name + ".parts")
+
+
+def part_paths(output: Path) -> list[Path]:
+    """The finished parts of ``output``, in the order they were written."""
+    folder = parts_dir(output)
+    return sorted(folder.glob("*.parquet")) if folder.is_dir() else []
+
+
+def write_part(output: Path, rows: Sequence[Mapping[str, Any]], index: int | None = None) -> int:
+    """Write ``rows`` as one finished part (at once: never half a part), numbered ``index``
+    or the next free number; returns the number."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    folder = parts_dir(output)
+    folder.mkdir(parents=True, exist_ok=True)
+    if index is None:
+        index = 1 + max((int(p.stem) for p in folder.glob("*.parquet") if p.stem.isdigit()),
+                        default=0)  # fmt: skip
+    with atomic_output(folder / f"{index:08d}.parquet") as tmp:
+        pq.write_table(pa.Table.from_pylist(list(rows)), tmp)
+    return index
+
+
+def _read(path: Path, what: str, columns: Sequence[str] | None = None) -> Any:
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(path, columns=list(columns) if columns is not None else None)
+    except Exception as exc:
+        raise ScenarioError(str(path), "file", f"not a {what} ({exc})") from None
+
+
+def stored_paths(output: Path) -> list[Path]:
+    """The results file (if any) and its finished parts."""
+    return ([output] if output.is_file() else []) + part_paths(output)
+
+
+def stored_tables(
+    output: Path, what: str = "results file", columns: Sequence[str] | None = None
+) -> list[Any]:
+    """The results file's table (if any) and every finished part's, unmerged (only
+    ``columns`` of them, if given; a piece without one of them has no rows to give)."""
+    tables = []
+    for path in stored_paths(output):
+        if columns is not None:
+            import pyarrow.parquet as pq
+
+            try:
+                names = set(pq.read_schema(path).names)
+            except Exception as exc:
+                raise ScenarioError(str(path), "file", f"not a {what} ({exc})") from None
+            if not set(columns) <= names:
+                continue
+        tables.append(_read(path, what, columns))
+    return tables
+
+
+def stored_rows(output: Path, what: str = "results file") -> list[dict[str, Any]]:
+    """Every row of ``output`` and of its unmerged parts, as dicts."""
+    rows: list[dict[str, Any]] = []
+    for table in stored_tables(output, what):
+        rows += table.to_pylist()
+    return rows
+
+
+def replace(output: Path, table: Any, meta: Mapping[bytes, bytes]) -> None:
+    """The end of a merge: ``table`` (with ``meta``) replaces ``output`` atomically, then the
+    parts it holds are removed."""
+    import pyarrow.parquet as pq
+
+    with atomic_output(output) as tmp:
+        pq.write_table(table.replace_schema_metadata(dict(meta)), tmp)
+    shutil.rmtree(parts_dir(output), ignore_errors=True)
+
+
+def read(path: Path, what: str = "results file") -> tuple[Any, dict[str, str]]:
+    """A results file's table and its ``segway_mj.*`` metadata."""
+    table = _read(path, what)
+    meta = {
+        k.decode(): v.decode()
+        for k, v in (table.schema.metadata or {}).items()
+        if k.startswith(b"segway_mj.")
+    }
+    return table, meta
+
+
+def iter_rows(
+    path: Path, batch_size: int = 1024, what: str = "results file"
+) -> Iterator[dict[str, Any]]:
+    """The rows of a results file one at a time, read ``batch_size`` rows at once: a file of
+    any size is read holding one batch of them."""
+    import pyarrow.parquet as pq
+
+    try:
+        reader = pq.ParquetFile(path)
+    except Exception as exc:
+        raise ScenarioError(str(path), "file", f"not a {what} ({exc})") from None
+    with reader:
+        for batch in reader.iter_batches(batch_size=batch_size):
+            yield from batch.to_pylist()
+
+
+def merge_in_order(
+    output: Path,
+    key: str,
+    rank: Mapping[Any, int],
+    meta: Callable[[int], Mapping[bytes, bytes]],
+    what: str = "results file",
+) -> int | None:
+    """Write ``output`` from what it held and its parts in the order ``rank`` gives their
+    ``key`` column, holding one piece at a time, then remove the parts; returns the number
+    of rows (``meta(rows)``: the file's metadata). Only when every piece is in order, holds
+    no key outside ``rank`` and no two pieces interleave (a study's chunks do not): else
+    writes nothing and returns None, for the caller's merge in memory."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    spans: list[tuple[int, int, Path]] = []
+    schemas = []
+    total = 0
+    for path in stored_paths(output):
+        try:
+            schema = pq.read_schema(path)
+            rows = pq.ParquetFile(path).metadata.num_rows
+        except Exception as exc:
+            raise ScenarioError(str(path), "file", f"not a {what} ({exc})") from None
+        if rows == 0:
+            continue
+        if key not in schema.names:
+            return None
+        ranks = [rank.get(v, len(rank)) for v in _read(path, what, [key]).column(key).to_pylist()]
+        if any(b <= a for a, b in itertools.pairwise(ranks)) or ranks[-1] >= len(rank):
+            return None
+        spans.append((ranks[0], ranks[-1], path))
+        schemas.append(schema.remove_metadata())
+        total += rows
+    spans.sort()
+    if not spans or any(a[1] >= b[0] for a, b in itertools.pairwise(spans)):
+        return None
+    # The columns as concatenating the pieces in the order they are stored would give them.
+    schema = pa.unify_schemas(schemas, promote_options="permissive")
+    schema = schema.with_metadata(dict(meta(total)))
+    with atomic_output(output) as tmp, pq.ParquetWriter(tmp, schema) as writer:
+        for _, _, path in spans:
+            table = _read(path, what).replace_schema_metadata(None)
+            for field in schema:
+                if field.name not in table.column_names:  # a file older than the column
+                    table = table.append_column(field, pa.nulls(table.num_rows, field.type))
+            writer.write_table(table.select(schema.names).cast(schema))
+    shutil.rmtree(parts_dir(output), ignore_errors=True)
+    return total
