@@ -592,8 +592,9 @@ def test_the_summary_and_the_map_read_from_the_file_equal_those_of_the_rows(
         fig.canvas.draw()
         images.append(np.asarray(fig.canvas.buffer_rgba()).copy())
     np.testing.assert_array_equal(images[0], images[1])
-    assert sweep_mod.run_sweep(spec, out, sweep_mod.local_runner(1), progress=False,
-                               rows=False)["rows"] == []  # fmt: skip
+    fresh = sweep_mod.run_sweep(spec, tmp_path / "t.parquet", sweep_mod.local_runner(1),
+                                progress=False, rows=False)  # fmt: skip
+    assert fresh["rows"] == [] and fresh["done"] == len(rows)  # run, written, not read back
 
 
 def test_scenarios_kept_from_validation_give_the_rows_of_scenarios_made_again(

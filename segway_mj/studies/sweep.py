@@ -736,11 +736,11 @@ def run_sweep(
     try:
         for ci, summaries in runner(chunks(), progressed):
             idx, scs = in_flight.pop(ci)
-            rows = [
+            part = [
                 row(sweep, sweep.points[i], sc, s, ids[i])
                 for i, sc, s in zip(idx, scs, summaries, strict=True)
             ]
-            results.write_part(output, rows)
+            results.write_part(output, part)
             finished += len(summaries)
             written += 1
             bar.show(finished, f"{written} of {total_chunks} chunks written")
