@@ -18,7 +18,7 @@ import os
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -57,6 +57,7 @@ class RunSummary:
     final_v: float
     diverged: bool
     nussbaum_sign_changes: int
+    metrics: dict[str, float] = field(default_factory=dict)  # the league's, accumulated natively
 
 
 def summary_of(stats: RunStats, status: str, stop_kind: str, stop_time: float) -> RunSummary:
@@ -77,6 +78,7 @@ def summary_of(stats: RunStats, status: str, stop_kind: str, stop_time: float) -
         final_v=stats.final_v,
         diverged=status == "diverged",
         nussbaum_sign_changes=stats.sign_changes,
+        metrics=dict(stats.metrics),
     )
 
 

@@ -654,3 +654,19 @@ def test_the_merge_one_piece_at_a_time_writes_the_table_of_the_merge_in_memory(
     sweep_mod.merge_results(out, spec, order)
     assert pq.read_table(out).column("run_id").to_pylist() == ids[:9]
     shutil.rmtree(sweep_mod.parts_dir(out), ignore_errors=True)
+
+
+def test_sweep_rows_carry_the_single_runs_league_metrics(tmp_path: Path) -> None:
+    from segway_mj.native.workspace import NATIVE_METRICS
+
+    spec = sweep_mod.load(write(tmp_path))
+    rows = sweep_mod.run_sweep(
+        spec, tmp_path / "m.parquet", sweep_mod.local_runner(2), progress=False
+    )["rows"]
+    assert len(rows) == 9
+    for sc, r in zip(sweep_mod.scenarios(spec), rows, strict=True):
+        one = simulate(sc).stats.metrics
+        for k in NATIVE_METRICS:
+            a, b = r[k], one[k]
+            assert a == b or (math.isnan(a) and math.isnan(b)), (k, a, b)
+        assert r["iae"] > 0.0 and r["mech_energy"] > 0.0  # measured, not the NaN default
