@@ -327,13 +327,23 @@ class Scenario:
 def _plain(value: Any) -> Any:
     """``dataclasses.asdict`` for these frozen records (same result, without deep copies:
     a sweep hashes every run's parameters)."""
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if type(value) in _SCALARS:  # most of a record: returned as they are, as asdict does
+        return value
+    names = _FIELD_NAMES.get(type(value))
+    if names is None and dataclasses.is_dataclass(value) and not isinstance(value, type):
+        names = _FIELD_NAMES[type(value)] = tuple(f.name for f in fields(value))
+    if names is not None:
+        return {k: _plain(getattr(value, k)) for k in names}
     if isinstance(value, (list, tuple)):
         return type(value)(_plain(v) for v in value)
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items()}
     return value
+
+
+# A record class's field names (``fields`` walks the class's dict on every call).
+_FIELD_NAMES: dict[type, tuple[str, ...]] = {}
+_SCALARS = frozenset({float, int, str, bool, type(None)})
 
 
 # ---------------------------------------------------------------- schema (TOML edge, with units)
@@ -490,8 +500,42 @@ class _Reader:
         return v
 
 
+def _frozen(value: Any) -> Any:
+    """A TOML value as a hashable key that tells apart what parsing tells apart (``1``,
+    ``1.0`` and ``true`` are equal in Python, not to the reader)."""
+    if isinstance(value, dict):
+        return (dict, tuple((k, _frozen(v)) for k, v in value.items()))
+    if isinstance(value, list):
+        return (list, tuple(_frozen(v) for v in value))
+    if isinstance(value, float):
+        return (float, value.hex())  # -0.0 == 0.0, but not in a run's record
+    return (type(value), value)
+
+
+# Gains tables already read (law, table) -> gains: a sweep's runs repeat the same tables, and
+# each law's checks (check_gains, a design's weights) would run again for every run. Only
+# tables that passed are kept; a bad one is read, and fails, every time.
+_GAINS_READ: dict[tuple[str, Any], Any] = {}
+_GAINS_KEPT = 4096
+
+
 def _gains_table(rd: _Reader, ctrl: dict[str, Any], name: str) -> Any:
     """The ``[controller.NAME]`` table of built-in law ``name`` as its gains dataclass."""
+    try:
+        key = (name, _frozen(ctrl.get(name)))
+        hash(key)
+    except TypeError:  # a TOML value is always hashable; anything else is read uncached
+        return _read_gains(rd, ctrl, name)
+    gains = _GAINS_READ.get(key)
+    if gains is None:
+        gains = _read_gains(rd, ctrl, name)
+        if len(_GAINS_READ) >= _GAINS_KEPT:
+            _GAINS_READ.clear()
+        _GAINS_READ[key] = gains
+    return gains
+
+
+def _read_gains(rd: _Reader, ctrl: dict[str, Any], name: str) -> Any:
     cls = LAWS[name].gains
     prefix = f"controller.{name}."
     raw = rd.table(ctrl.get(name), f"controller.{name}")
@@ -1328,6 +1372,55 @@ def load(
     path = Path(ref) if isinstance(ref, Path) else resolve_path(ref, directory)
     text, raw = read_toml(path)
     return load_raw(raw, str(path), text, overrides, controller=controller)
+
+
+def load_over(
+    raw: dict[str, Any],
+    source: str,
+    text: str,
+    overrides: list[str] | tuple[str, ...] = (),
+    *,
+    controller: str | None = None,
+) -> Scenario:
+    """:func:`load_raw` that leaves ``raw`` as it is (a base read once, made with each run's
+    overrides): only the tables the overrides reach are copied, not the whole file."""
+    return load_raw(
+        _copied_along(raw, overrides, controller is not None),
+        source,
+        text,
+        overrides,
+        controller=controller,
+    )
+
+
+def _copied_along(
+    raw: dict[str, Any], overrides: list[str] | tuple[str, ...], controller: bool
+) -> dict[str, Any]:
+    """``raw`` with every table and array on the path of an override (and ``controller``
+    when ``--controller`` sets its type) copied: what :func:`apply_set` changes is a copy,
+    the rest is shared (parsing reads it, never changes it)."""
+    top = dict(raw)
+    copied = {id(top)}
+    paths = [a.partition("=")[0].strip().split(".")[:-1] for a in overrides]
+    if controller:
+        paths.append(["controller"])
+    for parts in paths:
+        node: Any = top
+        for part in parts:
+            if isinstance(node, dict):
+                child, at = node.get(part), part
+            elif isinstance(node, list) and part.isdigit() and int(part) < len(node):
+                child, at = node[int(part)], int(part)
+            else:
+                break
+            if not isinstance(child, (dict, list)):
+                break  # apply_set makes a new table or names the error
+            if id(child) not in copied:
+                child = type(child)(child)
+                copied.add(id(child))
+                node[at] = child
+            node = child
+    return top
 
 
 def load_raw(

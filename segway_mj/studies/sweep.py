@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import itertools
 import json
@@ -20,7 +19,7 @@ from concurrent.futures import (
     ThreadPoolExecutor,
     wait,
 )
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -209,12 +208,12 @@ def iter_scenarios(sweep: Sweep) -> Iterator[Scenario]:
         key = "set" if exc.source == "--set" else "base"
         raise ScenarioError(sweep.source, key, f"{exc.source}: {exc.key}: {exc.rule}") from None
     path = scenario_mod.resolve_path(sweep.base)
-    text, raw = scenario_mod.read_toml(path)  # read once, copied per run
+    text, raw = scenario_mod.read_toml(path)  # read once, shared by the runs
     del base
     for point in sweep.points:
         try:
-            yield scenario_mod.load_raw(
-                copy.deepcopy(raw),
+            yield scenario_mod.load_over(
+                raw,
                 str(path),
                 text,
                 sweep.overrides(point),
@@ -548,9 +547,19 @@ def row(
     ``[expect]`` verdict."""
     out: dict[str, Any] = {"run_id": rid or run_id(sc)}
     out.update({k: v for k, v in zip(sweep.axes, point, strict=True)})
-    out.update(asdict(s))
+    out.update(_summary_fields(s))
     out.update(metric_columns(out, sc))
     out.update(expect_columns(out, sc.expect))
+    return out
+
+
+_SUMMARY_FIELDS = tuple(f.name for f in fields(RunSummary))
+
+
+def _summary_fields(s: RunSummary) -> dict[str, Any]:
+    """``asdict(s)`` (the same dict) without its generic walk: every run makes one."""
+    out = {k: getattr(s, k) for k in _SUMMARY_FIELDS}
+    out["metrics"] = dict(s.metrics)  # floats: the copy asdict makes
     return out
 
 
@@ -790,8 +799,8 @@ class _Maker:
         if i in self.made:
             return self.made.pop(i)  # released as it runs
         sw = self.sweep
-        return scenario_mod.load_raw(
-            copy.deepcopy(self.raw),
+        return scenario_mod.load_over(
+            self.raw,
             str(self.path),
             self.text,
             sw.overrides(sw.points[i]),
