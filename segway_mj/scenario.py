@@ -1407,10 +1407,12 @@ def _copied_along(
     for parts in paths:
         node: Any = top
         for part in parts:
+            at: str | int = part
             if isinstance(node, dict):
-                child, at = node.get(part), part
+                child = node.get(part)
             elif isinstance(node, list) and part.isdigit() and int(part) < len(node):
-                child, at = node[int(part)], int(part)
+                at = int(part)
+                child = node[at]
             else:
                 break
             if not isinstance(child, (dict, list)):
