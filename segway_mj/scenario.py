@@ -1246,10 +1246,23 @@ def check_name(name: Any, source: str) -> str:
 
 
 def _parse_value(text: str) -> Any:
+    value = _VALUES_READ.get(text)
+    if value is not None:
+        return value
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
-        return text  # a bare word such as lqr or my_pd:PD
+        value = text  # a bare word such as lqr or my_pd:PD
+    if type(value) in _SCALARS:  # an array or a table is the run's own: a later --set may edit it
+        if len(_VALUES_READ) >= _VALUES_KEPT:
+            _VALUES_READ.clear()
+        _VALUES_READ[text] = value
+    return value
+
+
+# --set values already read (text -> number, string or boolean): a sweep's runs repeat them.
+_VALUES_READ: dict[str, Any] = {}
+_VALUES_KEPT = 65536
 
 
 def overlay_assignments(path: str | Path) -> list[str]:

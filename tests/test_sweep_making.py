@@ -144,3 +144,14 @@ def test_a_row_holds_the_summary_as_asdict_gives_it() -> None:
     assert got == dataclasses.asdict(s) and list(got) == list(dataclasses.asdict(s))
     got["metrics"]["iae"] = 0.0  # a row's copy, not the summary's
     assert s.metrics["iae"] == 1.5
+
+
+def test_a_table_set_by_one_run_is_not_another_runs() -> None:
+    """``--set`` values read once are shared by the runs; a table is each run's own, since a
+    later ``--set`` of the same run writes into it."""
+    path = scenario.resolve_path("paper-fig2")
+    text, raw = scenario.read_toml(path)
+    first = scenario.load_over(raw, str(path), text, ["sensors={}", "sensors.seed=3"])
+    second = scenario.load_over(raw, str(path), text, ["sensors={}"])
+    assert first.sensors.seed == 3 and second.sensors.seed == 0
+    assert second == scenario.load(path, ["sensors={}"])
