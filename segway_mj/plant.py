@@ -12,7 +12,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from segway_mj.actuation.motor import equivalent
+from segway_mj.actuation.motor import Equivalent, equivalent
 from segway_mj.dynamics import PlantParams, b_from_inertia
 from segway_mj.resources import resource_dir
 from segway_mj.scenario import MotorParams
@@ -92,8 +92,14 @@ def build_motor(spec: mujoco.MjSpec, motor: MotorParams) -> None:
     ``ctrlrange``: the drive clips it to the supply (its input also carries the
     efficiency's share of the back-EMF, see :mod:`segway_mj.actuation.motor`).
     """
-    e = equivalent(motor)
-    act = spec.actuator("wheel_motor")
+    dc_motor_on(spec, "wheel_motor", "wheel", equivalent(motor))
+
+
+def dc_motor_on(spec: mujoco.MjSpec, actuator: str, joint: str, e: Equivalent) -> None:
+    """Make ``actuator`` the DC motor ``e`` (the equivalent of the motors it stands for)
+    driving ``joint``: its friction, dry and viscous, added to the joint's own (the planar
+    model's wheel has none; the 3D model's wheels have their bearings')."""
+    act = spec.actuator(actuator)
     act.set_to_dcmotor(
         motorconst=[e.k, e.k],
         resistance=e.resistance,
@@ -101,14 +107,14 @@ def build_motor(spec: mujoco.MjSpec, motor: MotorParams) -> None:
         inductance=[e.inductance, 0.0],
     )
     act.gear = [e.gear, 0.0, 0.0, 0.0, 0.0, 0.0]
-    act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
-    wheel = spec.joint("wheel")
-    wheel.frictionloss = e.frictionloss
+    act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE  # the drive clips the voltage
+    j = spec.joint(joint)
+    j.frictionloss = j.frictionloss + e.frictionloss
     # As stiff as the rolling constraint: with MuJoCo's default softness a dry-friction
     # joint creeps (about 0.2 rad/s on a light rotor) under a torque it should hold.
-    wheel.solref_friction = [0.002, 1.0]
-    wheel.solimp_friction = [0.9999, 0.9999, 0.001, 0.5, 2.0]
-    wheel.damping = [e.damping, 0.0, 0.0]  # linear (MuJoCo 4: a, b, c of a polynomial)
+    j.solref_friction = [0.002, 1.0]
+    j.solimp_friction = [0.9999, 0.9999, 0.001, 0.5, 2.0]
+    j.damping = [j.damping[0] + e.damping, 0.0, 0.0]  # linear (MuJoCo 4: a, b, c of a polynomial)
 
 
 _PARSE_LOCK = threading.Lock()

@@ -12,7 +12,7 @@ import numpy as np
 from segway_mj.actuation.motor import equivalent
 from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
-from segway_mj.plant import _parsed
+from segway_mj.plant import _parsed, dc_motor_on
 from segway_mj.resources import resource_dir
 from segway_mj.scenario import MotorParams
 from segway_mj.world.options import Bumps, WorldOptions, refuse_overlapping_payload
@@ -324,21 +324,7 @@ def _apply_motor(spec: mujoco.MjSpec, motor: MotorParams) -> None:
     the bearing's on each wheel's hinge."""
     e = equivalent(motor, wheels=2)
     for side in ("left", "right"):
-        act = spec.actuator(f"wheel_{side}_motor")
-        act.set_to_dcmotor(
-            motorconst=[e.k, e.k],
-            resistance=e.resistance,
-            saturation=[0.0, e.current_limit, 0.0],
-            inductance=[e.inductance, 0.0],
-        )
-        act.gear = [e.gear, 0.0, 0.0, 0.0, 0.0, 0.0]
-        act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE  # the drive clips the voltage
-        j = spec.joint(f"wheel_{side}")
-        j.frictionloss = j.frictionloss + e.frictionloss
-        # As stiff as on the planar model: a soft dry-friction joint creeps under load.
-        j.solref_friction = [0.002, 1.0]
-        j.solimp_friction = [0.9999, 0.9999, 0.001, 0.5, 2.0]
-        j.damping = [j.damping[0] + e.damping, 0.0, 0.0]
+        dc_motor_on(spec, f"wheel_{side}_motor", f"wheel_{side}", e)
 
 
 def _wheel_load(p: PlantParams) -> float:
