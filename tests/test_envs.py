@@ -115,8 +115,9 @@ def test_the_torque_scale_is_the_motor_limit_else_declared():
     assert limited.torque_scale == 120.0
 
 
-def test_a_random_policy_falls_early():
-    env = SegwayEnv("paper-fig2")
+@pytest.mark.parametrize("name", ["paper-fig2", "contact-fig2"])  # planar and 3D
+def test_a_random_policy_falls_early(name):
+    env = SegwayEnv(name)
     env.action_space.seed(0)
     lengths = []
     for seed in range(5):
@@ -252,23 +253,6 @@ def test_the_3d_model_passes_gymnasiums_checker(tmp_path):
     check_env(SegwayEnv("contact-fig2", duration_s=0.5), skip_render_check=True)
     (tmp_path / "quick-edits.toml").write_text(QUICK_EDITS)
     check_env(SegwayEnv(str(tmp_path / "quick-edits.toml")), skip_render_check=True)
-
-
-def test_a_random_policy_falls_early_on_the_3d_model():
-    env = SegwayEnv("contact-fig2")
-    env.action_space.seed(0)
-    lengths = []
-    for seed in range(5):
-        env.reset(seed=seed)
-        steps, info = 0, {}
-        while True:
-            _, _, terminated, truncated, info = env.step(env.action_space.sample())
-            steps += 1
-            if terminated or truncated:
-                break
-        assert terminated and info["end"] in ("fell", "left_rho1")
-        lengths.append(info["t"])
-    assert max(lengths) < 5.0  # of a 20 s scenario
 
 
 def test_a_fall_sideways_ends_a_3d_episode():
