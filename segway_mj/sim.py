@@ -18,6 +18,7 @@ from segway_mj.evaluate import judge, summarize
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
 from segway_mj.native.kernel import FALL_ANGLE, TORQUE_DIVERGED
+from segway_mj.native.mjapi import timers_off
 from segway_mj.plant import DesignPlant, Plant
 from segway_mj.result import STOP_KINDS, Event, RunResult
 from segway_mj.scenario import Scenario
@@ -191,7 +192,8 @@ def simulate(
         for s in sinks:
             s.open(scenario, dict(metadata or {}))
             opened.append(s)
-        run.execute(deliver)
+        with timers_off():  # MuJoCo's profiling clock: a quarter of a step (native.mjapi)
+            run.execute(deliver)
         status, events = run.outcome()
     except KeyboardInterrupt:
         status = "interrupted"

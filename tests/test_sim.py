@@ -294,3 +294,71 @@ def test_the_compiled_law_and_its_uncompiled_source_give_the_same_paper_fig2():
         for name in STATE_FIELDS:
             np.testing.assert_array_equal(run.log[name], ref.log[name], err_msg=name)
         assert run.stats == ref.stats and run.events == ref.events
+
+
+def test_runs_step_with_mujocos_profiling_clock_off_and_put_it_back():
+    """The bindings install ``mjcb_time`` (MjData.timer's clock, a quarter of a step here):
+    a run, a sweep's threads and an env step go without it, and it is back afterwards;
+    the physics is the same either way."""
+    import threading
+
+    import mujoco
+
+    from segway_mj.batch import simulate_batch
+    from segway_mj.native import mjapi
+
+    assert mjapi.timers_enabled()  # the bindings' default
+    seen: list[bool] = []
+
+    class Watch:
+        def reset(self, *, control_period):
+            pass
+
+        def __call__(self, t, theta, theta_dot, wheel_angle, wheel_rate):
+            seen.append(mjapi.timers_enabled())
+            return -60.0 * theta - 8.0 * theta_dot
+
+    sc = scenario.load("paper-fig2", ["duration_s=0.05"])
+    run = simulate(sc, controller=Watch())
+    assert seen and not any(seen)
+    assert mjapi.timers_enabled()
+    # Nested and concurrent blocks: the clock comes back when the last one ends.
+    inside, release = threading.Event(), threading.Event()
+
+    def hold() -> None:
+        with mjapi.timers_off():
+            inside.set()
+            release.wait(10)
+
+    th = threading.Thread(target=hold)
+    th.start()
+    inside.wait(10)
+    with mjapi.timers_off():
+        assert not mjapi.timers_enabled()
+    assert not mjapi.timers_enabled()  # the other thread's block still runs
+    release.set()
+    th.join()
+    assert mjapi.timers_enabled()
+    simulate_batch([sc, sc], nthread=2)
+    assert mjapi.timers_enabled()
+    # The clock is only read: with it on, a plant steps to the very same state.
+    from segway_mj.plant import Plant
+
+    states = []
+    for off in (False, True):
+        p = Plant(sc.plant, timestep=sc.timestep)
+        p.reset(theta=sc.initial.theta)
+        with mjapi.timers_off() if off else _nothing():
+            mujoco.mj_step(p.model, p.data, nstep=200)
+        states.append(np.concatenate([p.data.qpos, p.data.qvel]))
+        assert (p.data.timer[0].duration > 0) != off  # timed only with the clock on
+    assert np.array_equal(states[0], states[1])
+    assert run.stats.steps == sc.steps
+
+
+class _nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False

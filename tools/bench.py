@@ -39,6 +39,7 @@ import numpy as np
 from segway_mj import scenario as scenario_mod
 from segway_mj.cli import main as cli_main
 from segway_mj.mcap_log import McapSink
+from segway_mj.native.mjapi import timers_off
 from segway_mj.plant import Plant
 from segway_mj.rerun_log import RerunSink
 from segway_mj.sim import make_controller, simulate
@@ -136,7 +137,11 @@ def single_bench(name: str, repeat: int) -> int:
                 sensed, internals=False, keep_log=False
             ),
         }
-        times = _best_of_rounds(cases, repeat)
+        # Every case with MuJoCo's profiling clock off, as segway-mj's own runs step (the
+        # bare loops included: the same mj_step); the bindings' default is timed beside.
+        with timers_off():
+            times = _best_of_rounds(cases, repeat)
+        timed = _best(bare_c, repeat)
         with contextlib.redirect_stdout(io.StringIO()):
             replay = _best(
                 lambda: cli_main(["replay", str(path), "--rrd", str(Path(tmp) / "replay.rrd")]),
@@ -150,9 +155,12 @@ def single_bench(name: str, repeat: int) -> int:
     chain_s = _chain_cost(sc, sensed, 3 * repeat)
     print(f"sensing + estimation chain: {chain_s / (n // sc.hold) * 1e6:.2f} µs per control step")
     print("(ratio: against bare mj_step in MuJoCo's C loop; targets: check path <= 1.15,")
-    print(" with the MCAP log <= 1.5)")
+    print(" with the MCAP log <= 1.5; MuJoCo's profiling clock, mjcb_time, off in every case)")
+    print(f"bare mj_step with the bindings' profiling clock on: {timed / n * 1e6:.2f} µs/step,"
+          f" {timed / base:.2f}x the step without it")  # fmt: skip
     print(f"replay of the logged run into an .rrd: {replay * 1e3:.0f} ms")
-    contact_model_bench(sc, repeat)
+    with timers_off():
+        contact_model_bench(sc, repeat)
     return 0
 
 
@@ -329,10 +337,9 @@ def sweep_bench(sizes: list[int], duration: float, repeat: int, plants: bool = T
             simulate_batch(scs[:2], nthread=1)  # compiled code loaded before timing
             reps = repeat if runs <= 512 else 1
             cases, closed = _sweep_cases(spec_path, scs, out, cores)
-            rates = {
-                case: (steps if "ceiling" in case else closed) / t
-                for case, t in _best_of_rounds(cases, reps).items()
-            }
+            with timers_off():  # as segway-mj steps; the ceiling's rollout threads too
+                best = _best_of_rounds(cases, reps)
+            rates = {case: (steps if "ceiling" in case else closed) / t for case, t in best.items()}
             ceiling = rates[list(cases)[-1]]
             seq = rates[next(iter(cases))]
             for case, r in rates.items():
@@ -534,7 +541,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.add_argument("scenario", nargs="?", default="paper-fig6a")
         ap.add_argument("--repeat", type=int, default=3)
         a = ap.parse_args(argv[1:])
-        return laws_bench(a.scenario, a.repeat)
+        with timers_off():  # as segway-mj steps, the bare loop included
+            return laws_bench(a.scenario, a.repeat)
     ap.add_argument("scenario", nargs="?", default="paper-fig2")
     ap.add_argument("--repeat", type=int, default=5)
     a = ap.parse_args(argv)

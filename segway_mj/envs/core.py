@@ -39,7 +39,7 @@ from numba import _helperlib, njit
 from segway_mj import sim
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
-from segway_mj.native.mjapi import as_ptr
+from segway_mj.native.mjapi import as_ptr, timers_off
 from segway_mj.scenario import Scenario
 
 REWARD_WEIGHTS = {"theta": 4.0, "torque": 0.1, "v": 0.1, "x": 0.01}
@@ -253,7 +253,8 @@ class Episode:
         ws = self.ws
         self.take_rng()
         ws[kn.EXTERNAL_U] = tau
-        kn.advance_held(self.ma, self.da, ws, self.hold)
+        with timers_off():
+            kn.advance_held(self.ma, self.da, ws, self.hold)
         code = int(end_of_period(self.ma, self.da, ws, self.steps, self.st))
         self.edit(code)
         return ENDS[code]

@@ -26,6 +26,7 @@ from numba import njit
 from segway_mj.envs import core
 from segway_mj.envs.segway import SegwayEnv
 from segway_mj.native import kernel as kn
+from segway_mj.native.mjapi import timers_off
 from segway_mj.scenario import Scenario
 
 ENDS = core.ENDS  # why an episode ended, by the code step_all writes
@@ -148,10 +149,11 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         edits due (3D), then the estimates."""
         assert self._wss is not None
         m, d, wss, end = self._m[j], self._d[j], self._wss[j], self._end[j]
-        step_all(
-            m, d, wss, a[j], active[j], self.steps, self.scale, self.weights, self._obs[j],
-            self._reward[j], end, self._tau[j],
-        )  # fmt: skip
+        with timers_off():
+            step_all(
+                m, d, wss, a[j], active[j], self.steps, self.scale, self.weights, self._obs[j],
+                self._reward[j], end, self._tau[j],
+            )  # fmt: skip
         if self.edited:
             for i in np.flatnonzero(active[j]) + (j.start or 0):
                 ep = self.envs[i]._episode

@@ -17,11 +17,23 @@ linked, which keeps kernels cacheable on disk (a ctypes function pointer would n
 - ``mjModel*`` / ``mjData*`` are passed as integers (``MjModel._address``) and turned back
   into pointers by :func:`as_ptr`; a workspace's address travels the same way, stored in
   ``userdata[0]`` (addresses are below 2**53 here, so a double holds them exactly).
+
+MuJoCo's profiling timers: the Python bindings set ``mjcb_time`` (a clock read by every
+stage of ``mj_step`` to fill ``MjData.timer``), which costs a quarter of a step of these
+small models (3.2 -> 2.35 µs a step on ``paper-fig2``, measured with ``perf``: the clock
+reads). Nothing here reads ``MjData.timer``, so every run and sweep steps inside
+:func:`timers_off`, which sets ``mjcb_time`` to NULL and puts back what it found when the
+last block that wanted it off ends (``set_mjcb_time(None)`` would not do it: the bindings
+keep their own clock installed).
 """
 
 from __future__ import annotations
 
+import ctypes
 import os
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +57,38 @@ def library_path() -> Path:
 
 
 llvm.load_library_permanently(os.fspath(library_path()))
+# The very library the bindings loaded (dlopen of a loaded library returns it): its globals.
+_mjcb_time = ctypes.c_void_p.in_dll(ctypes.CDLL(os.fspath(library_path())), "mjcb_time")
+_timers_lock = threading.Lock()
+_timers_off_depth = 0
+_timers_saved: int | None = None
+
+
+def timers_enabled() -> bool:
+    """Whether MuJoCo's profiling clock (``mjcb_time``) is installed right now."""
+    return _mjcb_time.value is not None
+
+
+@contextmanager
+def timers_off() -> Iterator[None]:
+    """MuJoCo's profiling timers off while the block runs (see the module docstring).
+
+    Blocks may nest and run in several threads at once: the clock is taken out when the
+    first begins and put back when the last ends.
+    """
+    global _timers_off_depth, _timers_saved
+    with _timers_lock:
+        if _timers_off_depth == 0:
+            _timers_saved = _mjcb_time.value
+            _mjcb_time.value = None
+        _timers_off_depth += 1
+    try:
+        yield
+    finally:
+        with _timers_lock:
+            _timers_off_depth -= 1
+            if _timers_off_depth == 0:
+                _mjcb_time.value = _timers_saved
 
 _vp = types.voidptr
 _buf = types.CPointer(types.float64)
