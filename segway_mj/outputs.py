@@ -144,6 +144,20 @@ def atomic_output(path: Path) -> Iterator[Path]:
     _fsync_folder(path.parent)
 
 
+def move_into(src: Path, path: Path) -> None:
+    """Put the complete, synced file ``src`` under ``path`` (same filesystem) as
+    :func:`atomic_output` would put its partial: only over a regular file or nothing."""
+    path = Path(path)
+    try:
+        problem = not_a_file(path)
+        if problem:
+            raise OSError(None, problem)
+        os.replace(src, path)
+    except OSError as exc:
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+    _fsync_folder(path.parent)
+
+
 def _remove(tmp: Path) -> None:
     with contextlib.suppress(OSError):
         if not tmp.is_dir():

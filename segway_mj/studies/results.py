@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from segway_mj.outputs import atomic_output
+from segway_mj.outputs import atomic_output, move_into
 from segway_mj.scenario import ScenarioError
 
 
@@ -24,9 +24,16 @@ def part_paths(output: Path) -> list[Path]:
     return sorted(folder.glob("*.parquet")) if folder.is_dir() else []
 
 
-def write_part(output: Path, rows: Sequence[Mapping[str, Any]], index: int | None = None) -> int:
+def write_part(
+    output: Path,
+    rows: Sequence[Mapping[str, Any]],
+    index: int | None = None,
+    meta: Mapping[bytes, bytes] | None = None,
+) -> int:
     """Write ``rows`` as one finished part (at once: never half a part), numbered ``index``
-    or the next free number; returns the number."""
+    or the next free number; returns the number. ``meta``: the metadata the results file
+    would have if this part were all of it (a merge of that one part then only renames it:
+    :func:`merge_in_order`)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -36,7 +43,10 @@ def write_part(output: Path, rows: Sequence[Mapping[str, Any]], index: int | Non
         index = 1 + max((int(p.stem) for p in folder.glob("*.parquet") if p.stem.isdigit()),
                         default=0)  # fmt: skip
     with atomic_output(folder / f"{index:08d}.parquet") as tmp:
-        pq.write_table(pa.Table.from_pylist(list(rows)), tmp)
+        table = pa.Table.from_pylist(list(rows))
+        if meta is not None:
+            table = table.replace_schema_metadata(dict(meta))
+        pq.write_table(table, tmp)
     return index
 
 
@@ -137,17 +147,19 @@ def merge_in_order(
     spans: list[tuple[int, int, Path]] = []
     schemas = []
     total = 0
-    for path in stored_paths(output):
+    stored = stored_paths(output)
+    for path in stored:
         try:
-            schema = pq.read_schema(path)
-            rows = pq.ParquetFile(path).metadata.num_rows
+            with pq.ParquetFile(path) as piece:  # its footer read once: schema, rows, keys
+                schema, rows = piece.schema_arrow, piece.metadata.num_rows
+                keys = piece.read(columns=[key]).column(key) if key in schema.names else None
         except Exception as exc:
             raise ScenarioError(str(path), "file", f"not a {what} ({exc})") from None
         if rows == 0:
             continue
-        if key not in schema.names:
+        if keys is None:
             return None
-        ranks = [rank.get(v, len(rank)) for v in _read(path, what, [key]).column(key).to_pylist()]
+        ranks = [rank.get(v, len(rank)) for v in keys.to_pylist()]
         if any(b <= a for a, b in itertools.pairwise(ranks)) or ranks[-1] >= len(rank):
             return None
         spans.append((ranks[0], ranks[-1], path))
@@ -156,6 +168,14 @@ def merge_in_order(
     spans.sort()
     if not spans or any(a[1] >= b[0] for a, b in itertools.pairwise(spans)):
         return None
+    if stored == [spans[0][2]] and output not in stored:
+        # One part and nothing before it, written with the file's own metadata: it is the
+        # results file already (complete and synced); renaming it is the whole merge.
+        part = spans[0][2]
+        if pq.read_schema(part).metadata == dict(meta(total)):
+            move_into(part, output)
+            shutil.rmtree(parts_dir(output), ignore_errors=True)
+            return total
     # The columns as concatenating the pieces in the order they are stored would give them.
     schema = pa.unify_schemas(schemas, promote_options="permissive")
     schema = schema.with_metadata(dict(meta(total)))

@@ -390,11 +390,18 @@ def _chunk_result(future: Any, size: int) -> list[RunSummary]:
         return [error_summary(f"worker failed: {type(exc).__name__}: {exc}")] * size
 
 
-def chunk_size(sweep: Sweep, remaining: int, workers: int) -> int:
+# A chunk carries at least this many physics steps (about a second of two cores' work), so
+# that a short sweep is not cut into parts that cost more to write and merge than their runs.
+MIN_CHUNK_STEPS = 1_000_000
+
+
+def chunk_size(sweep: Sweep, remaining: int, workers: int, steps_per_run: int = 0) -> int:
     """Runs per chunk: at most the sweep's ``chunk``, and about four chunks per worker, so
-    that results land (and survive a Ctrl-C) while the sweep runs."""
+    that results land (and survive a Ctrl-C) while the sweep runs; but not fewer runs than
+    make :data:`MIN_CHUNK_STEPS` (``steps_per_run``: a run's physics steps, 0 unknown)."""
     workers = workers or os.cpu_count() or 1
-    return max(1, min(sweep.chunk, -(-remaining // (4 * workers))))
+    least = -(-MIN_CHUNK_STEPS // steps_per_run) if steps_per_run > 0 else 1
+    return max(1, min(sweep.chunk, remaining, max(-(-remaining // (4 * workers)), least)))
 
 
 def _remote_chunk(chunk: list[Scenario]) -> list[RunSummary]:
@@ -741,8 +748,10 @@ def run_sweep(
     done, note = resume_state(sweep, output, ids)
     recompute = note is not None
     todo = [i for i, rid in enumerate(ids) if rid not in done]
-    size = chunk_size(sweep, len(todo), workers)  # ``workers``: how many chunks run at once
     maker = _Maker(sweep, made)
+    first = (made or {}).get(todo[0]) if todo else None  # looked at, not taken
+    steps = (first or maker.make(todo[0])).steps if todo else 0
+    size = chunk_size(sweep, len(todo), workers, steps)  # ``workers``: chunks run at once
     in_flight: dict[int, tuple[list[int], list[Scenario]]] = {}
 
     def chunks() -> Chunks:
@@ -768,7 +777,8 @@ def run_sweep(
                 row(sweep, sweep.points[i], sc, s, ids[i])
                 for i, sc, s in zip(idx, scs, summaries, strict=True)
             ]
-            results.write_part(output, part)
+            # With the file's metadata: a sweep of one chunk is merged by a rename.
+            results.write_part(output, part, meta=_meta(sweep, len(part) == len(order)))
             finished += len(summaries)
             written += 1
             bar.show(finished, f"{written} of {total_chunks} chunks written")
