@@ -139,6 +139,20 @@ V_BAND = 0.05
 
 
 @njit(cache=True, nogil=True)
+def unmanaged(ws: Any) -> Any:
+    """``ws`` as a view without numba's reference count (its memory stays owned by the
+    caller's array, alive for the whole call).
+
+    Every slice of a managed array (the stages' regions, the law's inputs) increments and
+    decrements its reference count with an atomic instruction: some twenty of them a physics
+    step cost more than the rest of the step's bookkeeping (measured with ``perf``). A view
+    made by ``carray`` from the address carries no count, and neither do its slices: the
+    entry points called with the workspace from Python work on this view.
+    """
+    return carray(as_ptr(ws.ctypes.data), (len(ws),), dtype=np.float64)
+
+
+@njit(cache=True, nogil=True)
 def observe(ws: Any, k: int, theta: float) -> None:
     """Fold the tilt at physics step ``k`` into the envelope and settle-band statistics."""
     t = k * ws[DT]
@@ -537,6 +551,7 @@ def advance(m_address: int, d_address: int, ws: Any, law: Any, nstep: int) -> in
     ``law`` is any function of :data:`~segway_mj.controllers.base.LAW_SIGNATURE` (a
     first-class function: this loop is compiled once, for every law)."""
     m, d = as_ptr(m_address), as_ptr(d_address)
+    ws = unmanaged(ws)
     if ws[SENSING + KIND] != 0.0:
         # With sensing on the step is split where MuJoCo calls mjcb_control (mj_step1:
         # position, velocity and their sensors; mj_step2: the rest and the integration, for
@@ -588,6 +603,7 @@ def held_step(m: Any, d: Any, ws: Any, refresh: int) -> bool:
 def advance_held(m_address: int, d_address: int, ws: Any, nstep: int) -> int:
     """:func:`advance` for a Python controller (whose torque is in ``EXTERNAL_U``)."""
     m, d = as_ptr(m_address), as_ptr(d_address)
+    ws = unmanaged(ws)
     if ws[SENSING + KIND] != 0.0:  # split as in advance
         for i in range(nstep):
             if ws[STOP] != 0.0:
@@ -607,7 +623,7 @@ def advance_held(m_address: int, d_address: int, ws: Any, nstep: int) -> int:
 @njit(cache=True, nogil=True)
 def step_held(m_address: int, d_address: int, ws: Any) -> bool:
     """:func:`held_step` alone, for a Python ``mjcb_control`` (no ``mj_step`` here)."""
-    return held_step(as_ptr(m_address), as_ptr(d_address), ws, 0)
+    return held_step(as_ptr(m_address), as_ptr(d_address), unmanaged(ws), 0)
 
 
 @njit(cache=True, nogil=True)
