@@ -152,7 +152,7 @@ def unmanaged(ws: Any) -> Any:
     return carray(as_ptr(ws.ctypes.data), (len(ws),), dtype=np.float64)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def observe(ws: Any, k: int, theta: float) -> None:
     """Fold the tilt at physics step ``k`` into the envelope and settle-band statistics."""
     t = k * ws[DT]
@@ -169,14 +169,14 @@ def observe(ws: Any, k: int, theta: float) -> None:
         ws[LAST_OUT_K] = k
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _stop(ws: Any, why: int, k: int, value: float) -> bool:
     """Stop the run at step ``k``; the final state stays the last physical one seen."""
     ws[STOP], ws[STOP_K], ws[STOP_VALUE] = why, k, value
     return False
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _apply_disturbances(m: Any, d: Any, ws: Any, k: int) -> None:
     j = int(ws[NEXT_CHANGE])
     if j >= int(ws[N_CHANGES]):
@@ -191,7 +191,7 @@ def _apply_disturbances(m: Any, d: Any, ws: Any, k: int) -> None:
     ws[NEXT_CHANGE] = j + 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _count_sign(ws: Any, value: float) -> None:
     if value == value and value != 0.0:
         sign = 1.0 if value > 0.0 else -1.0
@@ -200,7 +200,7 @@ def _count_sign(ws: Any, value: float) -> None:
         ws[LAST_SIGN] = sign
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _record(ws: Any, k: int, st: Any, u: float) -> None:
     cap = int(ws[ROW_CAP])
     if cap == 0:
@@ -222,21 +222,21 @@ def _record(ws: Any, k: int, st: Any, u: float) -> None:
     ws[N_ROWS] = n + 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def stage_region(ws: Any, base: int) -> Any:
     """The region (parameters, then memory) of the stage whose slots start at ``base``."""
     at = int(ws[base + REGION])
     return ws[at : at + int(ws[base + N_REGION])]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def stage_signals(ws: Any, base: int) -> Any:
     """The logged signals of the stage whose slots start at ``base`` (a view into SIG)."""
     at = int(ws[base + SIGNALS])
     return ws[at : at + int(ws[base + N_SIGNALS])]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def sense(m: Any, d: Any, ws: Any, k: int, refresh: int) -> None:
     """The sensing stage at physics step ``k`` (once per step, whichever driver asks first).
 
@@ -260,7 +260,7 @@ def sense(m: Any, d: Any, ws: Any, k: int, refresh: int) -> None:
     sample(stage_region(ws, SENSING), sd, stage_signals(ws, SENSING), k)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def estimate(ws: Any, k: int, st: Any) -> None:
     """The estimator stage at a control step: S4 (θ, θ', θw, θw') for the law.
 
@@ -287,7 +287,7 @@ def estimate(ws: Any, k: int, st: Any) -> None:
     )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def actuate(m: Any, d: Any, ws: Any, st: Any, u: float) -> float:
     """The actuation stage at a control step: the law's commanded torque ``u`` -> what is
     written to ``ctrl``.
@@ -319,7 +319,7 @@ def motor_step(m: Any, d: Any, ws: Any, st: Any) -> float:
     return v
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def read_state(m: Any, d: Any, ws: Any, st: Any) -> float:
     """The state (time, x, θ, φ, ẋ, θ', φ') into ``st``; the roll (0 on the planar model)."""
     if ws[PLANT + KIND] == 0.0:
@@ -344,7 +344,7 @@ def _apply_pushes(m: Any, d: Any, ws: Any, k: int) -> None:
         mj_setState(m, d, x.ctypes, XFRC_APPLIED)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def begin_step(m: Any, d: Any, ws: Any, refresh: int) -> int:
     """The first half of a physics step: -1 if the run stops here, 1 if the law is due.
 
@@ -386,7 +386,7 @@ def begin_step(m: Any, d: Any, ws: Any, refresh: int) -> int:
     return 1
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def track(ws: Any, k: int) -> None:
     """The reference at control step ``k``, logged (m, m/s); a law that tracks it gets the
     wheel's errors from it (θw − x_r/r, θw' − v_r/r) in place of θw, θw' (the estimate is
@@ -401,7 +401,7 @@ def track(ws: Any, k: int) -> None:
         ws[s + 3] = ws[s + 3] - v / p[RADIUS]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def score(ws: Any, k: int, st: Any, applied: float) -> None:
     """Fold control step ``k`` (state ``st``, applied torque) into the league's metrics: the
     very arithmetic studies.metrics does on the log's row of this step."""
@@ -452,7 +452,7 @@ def prepare(m_address: int, d_address: int, ws: Any, refresh: int) -> None:
         estimate(ws, k, st)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def law_inputs(ws: Any) -> tuple[float, Any, Any, Any, Any]:
     """(t, s, mem, par, out) of the control step at hand: views into the workspace."""
     return (
@@ -464,7 +464,7 @@ def law_inputs(ws: Any) -> tuple[float, Any, Any, Any, Any]:
     )
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _write_ctrl(m: Any, d: Any, ws: Any, k: int, due: int) -> None:
     """``ws[U]`` to ``ctrl``: the planar model's one actuator, or the 3D model's wheels."""
     if ws[PLANT + KIND] == 0.0:
@@ -488,7 +488,7 @@ def _write_ctrl(m: Any, d: Any, ws: Any, k: int, due: int) -> None:
         ws[PEAK_TAU] = applied
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def end_step(m: Any, d: Any, ws: Any, due: int, u: float) -> bool:
     """The second half: at a control step (``due`` 1) check the law's torque ``u``, write
     it to ``ctrl`` and log the row; then count the step. False once the run stopped."""
@@ -527,7 +527,7 @@ def end_step(m: Any, d: Any, ws: Any, due: int, u: float) -> bool:
     return True
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def control_step(m: Any, d: Any, ws: Any, law: Any, refresh: int) -> bool:
     """One physics step's control (:func:`begin_step`, ``law``, :func:`end_step`)."""
     due = begin_step(m, d, ws, refresh)
@@ -590,7 +590,7 @@ def finish(m_address: int, d_address: int, ws: Any) -> None:
     ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def held_step(m: Any, d: Any, ws: Any, refresh: int) -> bool:
     """:func:`control_step` for a Python controller: its torque waits in ``EXTERNAL_U``."""
     due = begin_step(m, d, ws, refresh)
