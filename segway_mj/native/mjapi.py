@@ -90,6 +90,7 @@ def timers_off() -> Iterator[None]:
             if _timers_off_depth == 0:
                 _mjcb_time.value = _timers_saved
 
+
 _vp = types.voidptr
 _buf = types.CPointer(types.float64)
 mj_getState: Any = types.ExternalFunction("mj_getState", types.void(_vp, _vp, _buf, types.int32))
