@@ -137,8 +137,8 @@ def test_ctrl_c_keeps_the_finished_chunks(tmp_path: Path) -> None:
 
     out = tmp_path / "stopped.parquet"
     result = sweep_mod.run_sweep(spec, out, interrupted, progress=False)
-    first = sweep_mod.chunk_size(spec, 9, 1)
-    assert 1 <= first < 9
+    first = sweep_mod.chunk_size(spec, 9, 1, sweep_mod.scenarios(spec)[0].steps)
+    assert 1 <= first < 9  # the spec's own ``chunk`` caps the chunk at 4
     assert result["interrupted"] and result["done"] == first  # the one finished chunk
     rows, meta = sweep_mod.read_results(out)
     assert len(rows) == first and meta["segway_mj.complete"] == "false"
@@ -670,3 +670,40 @@ def test_sweep_rows_carry_the_single_runs_league_metrics(tmp_path: Path) -> None
             a, b = r[k], one[k]
             assert a == b or (math.isnan(a) and math.isnan(b)), (k, a, b)
         assert r["iae"] > 0.0 and r["mech_energy"] > 0.0  # measured, not the NaN default
+
+
+def test_a_short_sweep_is_one_chunk_and_its_part_becomes_the_results_file(tmp_path: Path) -> None:
+    """Without a ``chunk`` key a chunk carries at least MIN_CHUNK_STEPS physics steps: a
+    sweep of 9 short runs is one part, written with the results file's metadata, and the
+    merge renames it (the same rows and metadata a merge of several parts gives)."""
+    text = SPEC.replace("chunk = 4\n", "")
+    spec = sweep_mod.load(write(tmp_path, text, "one.toml"))
+    steps = sweep_mod.scenarios(spec)[0].steps
+    assert sweep_mod.chunk_size(spec, 9, 2, steps) == 9
+    assert sweep_mod.chunk_size(spec, 9, 2) == 2  # no floor without the runs' length
+    # Many long runs still come in about four chunks per worker, each under the cap.
+    assert sweep_mod.chunk_size(spec, 4096, 2, 20_000) == spec.chunk
+    assert sweep_mod.chunk_size(spec, 4096, 2, 100) == spec.chunk
+    parts: list[int] = []
+    real = sweep_mod.results.write_part
+
+    def counted(*args, **kwargs):
+        parts.append(real(*args, **kwargs))
+        return parts[-1]
+
+    one, several = tmp_path / "one.parquet", tmp_path / "several.parquet"
+    sweep_mod.results.write_part = counted
+    try:
+        result = sweep_mod.run_sweep(spec, one, sweep_mod.local_runner(2), progress=False)
+    finally:
+        sweep_mod.results.write_part = real
+    assert len(parts) == 1 and result["done"] == 9
+    assert not sweep_mod.parts_dir(one).exists()
+    chunked = sweep_mod.load(write(tmp_path, SPEC, "several.toml"))
+    again = sweep_mod.run_sweep(chunked, several, sweep_mod.local_runner(2), progress=False)
+    rows, meta = sweep_mod.read_results(one)
+    rows2, meta2 = sweep_mod.read_results(several)
+    assert meta["segway_mj.complete"] == meta2["segway_mj.complete"] == "true"
+    assert meta["segway_mj.runs"] == "9"
+    assert [r["run_id"] for r in rows] == [r["run_id"] for r in rows2]
+    same(result["rows"], again["rows"])
