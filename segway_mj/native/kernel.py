@@ -28,7 +28,10 @@ from typing import Any
 
 import numpy as np
 from numba import carray, cfunc, njit, types
+from numba.core import cgutils
 from numba.core.errors import NumbaWarning
+from numba.experimental.function_type import _get_jit_address, _get_wrapper_address
+from numba.extending import intrinsic
 
 from segway_mj.actuation import motor as dc
 from segway_mj.controllers.base import LAW_SIGNATURE
@@ -544,13 +547,59 @@ _WS = types.float64[::1]
 _LAW = types.FunctionType(LAW_SIGNATURE)
 
 
-@njit(types.int64(types.int64, types.int64, _WS, _LAW, types.int64), cache=True, nogil=True)
+def _law_at(typingctx: Any, c_address: Any, jit_address: Any) -> Any:
+    """The first-class law whose compiled entry points are at these addresses (as numba
+    makes one when a dispatcher is passed from Python, without the Python object)."""
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        law = cgutils.create_struct_proxy(_LAW)(context, builder)
+        voidptr = context.get_value_type(types.voidptr)
+        law.c_addr = builder.inttoptr(args[0], voidptr)
+        law.py_addr = voidptr(None)
+        law.jit_addr = builder.inttoptr(args[1], voidptr)
+        return law._getvalue()
+
+    return _LAW(types.int64, types.int64), codegen
+
+
+law_at: Any = intrinsic(_law_at)
+_addresses: dict[Any, tuple[int, int]] = {}
+
+
+def law_addresses(law: Any) -> tuple[int, int]:
+    """The addresses of ``law``'s (a numba dispatcher of LAW_SIGNATURE) C wrapper and its
+    compiled function, looked up once per process: passing the dispatcher itself to a
+    compiled loop costs ~75 µs a call (numba resolves them again every time)."""
+    got = _addresses.get(law)
+    if got is None:
+        got = _addresses[law] = (
+            _get_wrapper_address(law, LAW_SIGNATURE),
+            _get_jit_address(law, LAW_SIGNATURE),
+        )
+    return got
+
+
 def advance(m_address: int, d_address: int, ws: Any, law: Any, nstep: int) -> int:
     """Run up to ``nstep`` physics steps (law, then ``mj_step``); returns the steps taken.
 
-    ``law`` is any function of :data:`~segway_mj.controllers.base.LAW_SIGNATURE` (a
-    first-class function: this loop is compiled once, for every law)."""
+    ``law`` is any numba-compiled function of
+    :data:`~segway_mj.controllers.base.LAW_SIGNATURE` (a first-class function inside: the
+    loop is compiled once, for every law; the dispatcher is kept alive by the caller)."""
+    c_address, jit_address = law_addresses(law)
+    steps: int = _advance(m_address, d_address, ws, c_address, jit_address, nstep)
+    return steps
+
+
+_I = types.int64
+
+
+@njit(_I(_I, _I, _WS, _I, _I, _I), cache=True, nogil=True)
+def _advance(
+    m_address: int, d_address: int, ws: Any, c_address: int, jit_address: int, nstep: int
+) -> int:
+    """:func:`advance` itself, the law given by its addresses."""
     m, d = as_ptr(m_address), as_ptr(d_address)
+    law = law_at(c_address, jit_address)
     ws = unmanaged(ws)
     if ws[SENSING + KIND] != 0.0:
         # With sensing on the step is split where MuJoCo calls mjcb_control (mj_step1:
