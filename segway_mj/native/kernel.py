@@ -43,7 +43,6 @@ from segway_mj.native.mjapi import (
     QPOS,
     QVEL,
     TIME,
-    USERDATA,
     XFRC_APPLIED,
     as_ptr,
     mj_fwdPosition,
@@ -56,6 +55,7 @@ from segway_mj.native.mjapi import (
     mj_step,
     mj_step1,
     mj_step2,
+    userdata0,
 )
 from segway_mj.sensing.estimators import EXTERNAL, run_estimator
 from segway_mj.sensing.sensors import sample
@@ -686,9 +686,7 @@ def _zero_ctrl(m: Any, d: Any) -> None:
 def callback_workspace(m: Any, d: Any) -> Any:
     """The workspace whose address is in ``userdata[0]``, or an empty array if none is
     (MuJoCo reset the data, ``userdata`` with it): the law is then not run."""
-    ud = np.zeros(1)
-    mj_getState(m, d, ud.ctypes, USERDATA)
-    address = np.int64(ud[0])
+    address = np.int64(userdata0(m, d))
     if address == 0:
         return np.zeros(0)
     n = np.int64(carray(as_ptr(address), (1,), dtype=np.float64)[0])

@@ -39,7 +39,9 @@ from typing import Any
 
 import llvmlite.binding as llvm
 import mujoco
+from llvmlite import ir
 from numba import types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 # mjtState bits (checked against mujoco.mjtState in the tests).
@@ -117,3 +119,23 @@ def _as_ptr(typingctx: Any, address: Any) -> Any:
 
 
 as_ptr: Any = intrinsic(_as_ptr)
+
+
+def _userdata0(typingctx: Any, m: Any, d: Any) -> Any:
+    """``userdata[0]`` (``mj_getState`` into a slot on the stack: no array allocated, as the
+    control callback reads it at every physics step)."""
+    sig = types.float64(_vp, _vp)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        double = ir.DoubleType()
+        slot = cgutils.alloca_once(builder, double)
+        vp = context.get_value_type(_vp)
+        fnty = ir.FunctionType(ir.VoidType(), [vp, vp, double.as_pointer(), ir.IntType(32)])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "mj_getState")
+        builder.call(fn, [args[0], args[1], slot, ir.Constant(ir.IntType(32), USERDATA)])
+        return builder.load(slot)
+
+    return sig, codegen
+
+
+userdata0: Any = intrinsic(_userdata0)
