@@ -9,6 +9,7 @@ import os
 import platform
 import signal
 import struct
+import threading
 import warnings
 from collections.abc import Sequence
 from functools import cache
@@ -37,6 +38,7 @@ STATE_TYPE = "segway_mj.State"
 SIGNALS_TOPIC = "/segway/signals"  # the pipeline's logged signals (sensing, estimate, motor)
 SIGNALS_TYPE = "segway_mj.Signals"
 NS = 1_000_000_000
+PIPE_BYTES = 1 << 20  # the writer's pipe: several blocks (Linux's limit for any user)
 
 
 @cache
@@ -64,6 +66,20 @@ def descriptor_set(type_name: str, fields: tuple[str, ...]) -> bytes:
             label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL,
         )
     return descriptor_pb2.FileDescriptorSet(file=[fdp]).SerializeToString()
+
+
+@cache
+def _foxglove_schemas() -> tuple[tuple[str, str, bytes], ...]:
+    """(topic, schema name, serialized ``FileDescriptorSet``) of ``/tf`` and ``/scene``:
+    built once per process, before a writer process is forked, so that it starts at once."""
+    from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    return tuple(
+        (topic, cls.DESCRIPTOR.full_name, build_file_descriptor_set(cls).SerializeToString())
+        for topic, cls in ((TF_TOPIC, FrameTransform), (SCENE_TOPIC, SceneUpdate))
+    )
 
 
 def _varint(value: int) -> bytes:
@@ -514,9 +530,6 @@ class _LogFile:
     ) -> None:
         import foxglove
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-        from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-        from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-        from mcap_protobuf.schema import build_file_descriptor_set
 
         _quiet_foxglove()
         self._stream, self.path = _Stream(stream), path
@@ -545,10 +558,7 @@ class _LogFile:
             )
 
         self._tf, self._scene = (
-            channel(
-                topic, cls.DESCRIPTOR.full_name, build_file_descriptor_set(cls).SerializeToString()
-            )
-            for topic, cls in ((TF_TOPIC, FrameTransform), (SCENE_TOPIC, SceneUpdate))
+            channel(topic, name, schema) for topic, name, schema in _foxglove_schemas()
         )
         self._scene.log(scene, log_time=0)
         self._state = channel(
@@ -645,9 +655,18 @@ def _quiet_foxglove() -> None:
     sdk.propagate = False
 
 
-def _serve(conn: Any, parent_end: Any, stream: IO[bytes], path: Path, *file_args: Any) -> None:
-    """The writer process: blocks in, MCAP out; finishes the file even if the parent dies."""
-    parent_end.close()  # else this process keeps the pipe open and never sees the parent go
+def _serve(
+    conn: Any, reply: Any, parent_ends: Sequence[Any], stream: IO[bytes], path: Path,
+    *file_args: Any,
+) -> None:  # fmt: skip
+    """The writer process: blocks in, MCAP out; finishes the file even if the parent dies.
+
+    ``conn`` brings blocks as raw bytes (see :meth:`McapSink.write`), or an empty message
+    followed by a pickled one: ``("fields", names)``, ``("write", block)``, ``("close",
+    run)``; the error of the finish (empty if none) goes back on ``reply``.
+    """
+    for end in parent_ends:  # else this process keeps the pipe open, never sees the parent go
+        end.close()
     # Ctrl-C, `timeout`, `kill -TERM -PGID` and a closed terminal reach the whole process
     # group; the parent decides when the log ends, and a parent that is gone closes the pipe.
     for sig in STOP_SIGNALS:
@@ -660,12 +679,16 @@ def _serve(conn: Any, parent_end: Any, stream: IO[bytes], path: Path, *file_args
         log, error = None, _reason(exc)
         stream.close()
         path.unlink(missing_ok=True)
+    names: tuple[str, ...] = ()
     while True:
         try:
-            message = conn.recv()
+            data = conn.recv_bytes()
+            message = ("write", _block(data, names)) if data else conn.recv()
         except EOFError:  # the simulation process is gone: keep what it sent
             message = ("close", {"status": "aborted", "events": "[]"})
-        if message[0] == "write" and log is not None and not error:
+        if message[0] == "fields":
+            names = message[1]
+        elif message[0] == "write" and log is not None and not error:
             try:
                 log.write(message[1])
                 if not conn.poll():  # caught up with the simulation: time to spare
@@ -680,10 +703,38 @@ def _serve(conn: Any, parent_end: Any, stream: IO[bytes], path: Path, *file_args
                 except Exception as exc:
                     error = _reason(exc)
             try:
-                conn.send(error)
+                reply.send(error)
             except OSError:
                 pass
             return
+
+
+def _block(data: bytes, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """A block sent as one (columns, rows) array of doubles, as columns again."""
+    return dict(zip(names, np.frombuffer(data, np.float64).reshape(len(names), -1), strict=True))
+
+
+def _pipe() -> tuple[Any, Any]:
+    """A one-way pipe (reader, writer) whose buffer holds several blocks, so that handing one
+    over does not wait for the writer to read it (the default 64 KiB is less than a block)."""
+    import fcntl
+
+    reader, writer = mp.Pipe(duplex=False)
+    setsize = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux only
+    if setsize is not None:
+        try:
+            fcntl.fcntl(writer.fileno(), setsize, PIPE_BYTES)
+        except OSError:  # a lower limit (/proc/sys/fs/pipe-max-size): the default serves
+            pass
+    return reader, writer
+
+
+def _reap(pid: int) -> None:
+    """Collect the writer process's exit status once it has torn itself down."""
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:  # collected already (a SIGCHLD handler, a wait for any child)
+        pass
 
 
 def _reason(exc: BaseException) -> str:
@@ -704,7 +755,9 @@ class McapSink:
         self.path = Path(path)
         self.background = background and hasattr(os, "fork")
         self._log: _LogFile | None = None
-        self._conn: Any = None
+        self._conn: Any = None  # blocks to the writer process
+        self._reply: Any = None  # the writer's word on the finish
+        self._names: tuple[str, ...] = ()  # the columns of a block the writer expects
         self._pid: int | None = None
         self._timestep = 0.0
 
@@ -750,7 +803,9 @@ class McapSink:
             return
         import foxglove.mcap  # noqa: F401  # loaded before the fork: the writer starts at once
 
-        parent, child = mp.Pipe()
+        _foxglove_schemas()
+        inbox, outbox = _pipe()
+        reply_in, reply_out = _pipe()
         # Signals stay blocked across the fork, so none reaches the child before it ignores
         # them (a handler inherited from the parent would end the writer).
         signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
@@ -768,23 +823,40 @@ class McapSink:
             if pid == 0:
                 code = 1
                 try:
-                    _serve(child, parent, stream, self.path, *file_args)
+                    _serve(inbox, reply_out, (outbox, reply_in), stream, self.path, *file_args)
                     code = 0
                 finally:
                     os._exit(code)
         finally:
             signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
         self._pid = pid
-        child.close()
+        inbox.close()
+        reply_out.close()
         stream.close()  # the writer process holds its own copy
-        self._conn = parent
+        self._conn, self._reply, self._names = outbox, reply_in, ()
 
     def write(self, block: dict[str, np.ndarray]) -> None:
         with held():  # a Ctrl-C inside would cut the message (or the chunk) in half
             if self._log is not None:
                 self._log.write(block)
             elif self._conn is not None:
-                self._conn.send(("write", block))
+                self._send(block)
+
+    def _send(self, block: dict[str, np.ndarray]) -> None:
+        """Hand ``block`` to the writer process: as one array of doubles, a copy where pickling
+        the columns took several times as long (their names go once, before the first)."""
+        cols = list(block.values())
+        n = len(cols[0]) if cols else 0
+        if n and all(c.dtype == np.float64 and c.shape == (n,) for c in cols):
+            names = tuple(block)
+            if names != self._names:
+                self._conn.send_bytes(b"")
+                self._conn.send(("fields", names))
+                self._names = names
+            self._conn.send_bytes(np.stack(cols))
+        else:  # not columns of doubles: pickled as they are
+            self._conn.send_bytes(b"")
+            self._conn.send(("write", block))
 
     def close(self, status: str, events: Sequence[Event]) -> None:
         dt = self._timestep
@@ -802,8 +874,9 @@ class McapSink:
                 log.finish(run)
             elif self._conn is not None:
                 try:
+                    self._conn.send_bytes(b"")
                     self._conn.send(("close", run))
-                    error = self._conn.recv()
+                    error = self._reply.recv()  # sent once the file is finished and synced
                 finally:
                     self._stop()
         if error:
@@ -811,10 +884,14 @@ class McapSink:
 
     def _stop(self) -> None:
         self._conn.close()
-        self._conn = None
+        self._reply.close()
+        self._conn = self._reply = None
         if self._pid is not None:
             pid, self._pid = self._pid, None
-            os.waitpid(pid, 0)
+            # The file is finished (or the writer gone): the exit status is collected on a
+            # thread, so that the run does not wait the milliseconds the writer process takes
+            # to tear down its copy of this process's memory.
+            threading.Thread(target=_reap, args=(pid,), name="mcap-reaper", daemon=True).start()
 
 
 def _on_grid(t: float, dt: float) -> float:
