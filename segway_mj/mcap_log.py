@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
+import mmap
 import multiprocessing as mp
 import os
 import platform
@@ -38,7 +40,8 @@ STATE_TYPE = "segway_mj.State"
 SIGNALS_TOPIC = "/segway/signals"  # the pipeline's logged signals (sensing, estimate, motor)
 SIGNALS_TYPE = "segway_mj.Signals"
 NS = 1_000_000_000
-PIPE_BYTES = 1 << 20  # the writer's pipe: several blocks (Linux's limit for any user)
+PIPE_BYTES = 1 << 20  # the writer's pipes (Linux's limit for any user)
+RING_BYTES = 2 << 20  # memory shared with the writer process: a dozen planar blocks
 
 
 @cache
@@ -656,14 +659,15 @@ def _quiet_foxglove() -> None:
 
 
 def _serve(
-    conn: Any, reply: Any, parent_ends: Sequence[Any], stream: IO[bytes], path: Path,
-    *file_args: Any,
+    conn: Any, reply: Any, parent_ends: Sequence[Any], ring: mmap.mmap, stream: IO[bytes],
+    path: Path, *file_args: Any,
 ) -> None:  # fmt: skip
     """The writer process: blocks in, MCAP out; finishes the file even if the parent dies.
 
-    ``conn`` brings blocks as raw bytes (see :meth:`McapSink.write`), or an empty message
-    followed by a pickled one: ``("fields", names)``, ``("write", block)``, ``("close",
-    run)``; the error of the finish (empty if none) goes back on ``reply``.
+    ``conn`` brings ``("fields", names)``, then blocks: ``("ring", offset, rows, end)`` for
+    one in ``ring`` (see :meth:`McapSink.write`; ``end`` goes back on ``reply`` once it is
+    written, freeing its place), ``("write", block)`` for one sent whole; then ``("close",
+    run)``, whose answer on ``reply`` is the finish's error (empty if none).
     """
     for end in parent_ends:  # else this process keeps the pipe open, never sees the parent go
         end.close()
@@ -682,20 +686,26 @@ def _serve(
     names: tuple[str, ...] = ()
     while True:
         try:
-            data = conn.recv_bytes()
-            message = ("write", _block(data, names)) if data else conn.recv()
+            message = conn.recv()
         except EOFError:  # the simulation process is gone: keep what it sent
             message = ("close", {"status": "aborted", "events": "[]"})
         if message[0] == "fields":
             names = message[1]
-        elif message[0] == "write" and log is not None and not error:
-            try:
-                log.write(message[1])
-                if not conn.poll():  # caught up with the simulation: time to spare
-                    log.sync()
-            except Exception as exc:
-                error = _reason(exc)
-                log.abandon()  # a log with a hole in it is not finished under its name
+        elif message[0] in ("ring", "write"):
+            if log is not None and not error:
+                try:
+                    log.write(_ring_block(ring, names, *message[1:3]) if message[0] == "ring"
+                              else message[1])  # fmt: skip
+                    if not conn.poll():  # caught up with the simulation: time to spare
+                        log.sync()
+                except Exception as exc:
+                    error = _reason(exc)
+                    log.abandon()  # a log with a hole in it is not finished under its name
+            if message[0] == "ring":
+                try:
+                    reply.send(message[3])  # its place in the ring is free again
+                except OSError:  # the simulation process is gone
+                    pass
         elif message[0] == "close":
             if log is not None and not error:
                 try:
@@ -709,9 +719,12 @@ def _serve(
             return
 
 
-def _block(data: bytes, names: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """A block sent as one (columns, rows) array of doubles, as columns again."""
-    return dict(zip(names, np.frombuffer(data, np.float64).reshape(len(names), -1), strict=True))
+def _ring_block(
+    ring: mmap.mmap, names: tuple[str, ...], offset: int, rows: int
+) -> dict[str, np.ndarray]:
+    """The block at ``offset`` in ``ring``: a (columns, rows) array of doubles, as columns."""
+    data = np.frombuffer(ring, np.float64, len(names) * rows, offset).reshape(len(names), rows)
+    return dict(zip(names, data, strict=True))
 
 
 def _pipe() -> tuple[Any, Any]:
@@ -758,6 +771,8 @@ class McapSink:
         self._conn: Any = None  # blocks to the writer process
         self._reply: Any = None  # the writer's word on the finish
         self._names: tuple[str, ...] = ()  # the columns of a block the writer expects
+        self._ring: mmap.mmap | None = None  # blocks to the writer process
+        self._head = self._freed = 0  # bytes put into the ring so far, and freed by the writer
         self._pid: int | None = None
         self._timestep = 0.0
 
@@ -806,6 +821,9 @@ class McapSink:
         _foxglove_schemas()
         inbox, outbox = _pipe()
         reply_in, reply_out = _pipe()
+        # Shared with the writer process and touched once here, so that handing a block over
+        # is one copy into memory already mapped: no pickling, no copy through a pipe.
+        ring = mmap.mmap(-1, RING_BYTES, flags=mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0))
         # Signals stay blocked across the fork, so none reaches the child before it ignores
         # them (a handler inherited from the parent would end the writer).
         signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
@@ -823,7 +841,8 @@ class McapSink:
             if pid == 0:
                 code = 1
                 try:
-                    _serve(inbox, reply_out, (outbox, reply_in), stream, self.path, *file_args)
+                    ends = (outbox, reply_in)
+                    _serve(inbox, reply_out, ends, ring, stream, self.path, *file_args)
                     code = 0
                 finally:
                     os._exit(code)
@@ -834,6 +853,7 @@ class McapSink:
         reply_out.close()
         stream.close()  # the writer process holds its own copy
         self._conn, self._reply, self._names = outbox, reply_in, ()
+        self._ring, self._head, self._freed = ring, 0, 0
 
     def write(self, block: dict[str, np.ndarray]) -> None:
         with held():  # a Ctrl-C inside would cut the message (or the chunk) in half
@@ -843,20 +863,45 @@ class McapSink:
                 self._send(block)
 
     def _send(self, block: dict[str, np.ndarray]) -> None:
-        """Hand ``block`` to the writer process: as one array of doubles, a copy where pickling
-        the columns took several times as long (their names go once, before the first)."""
+        """Hand ``block`` to the writer process: copied as one (columns, rows) array of doubles
+        into the ring, with a note of where; pickling the columns through the pipe took ten
+        times as long. A block that is not columns of doubles, or too big, goes pickled."""
         cols = list(block.values())
         n = len(cols[0]) if cols else 0
+        offset = -1
         if n and all(c.dtype == np.float64 and c.shape == (n,) for c in cols):
-            names = tuple(block)
-            if names != self._names:
-                self._conn.send_bytes(b"")
-                self._conn.send(("fields", names))
-                self._names = names
-            self._conn.send_bytes(np.stack(cols))
-        else:  # not columns of doubles: pickled as they are
-            self._conn.send_bytes(b"")
+            offset = self._place(len(cols) * n * 8)
+        if offset < 0:
             self._conn.send(("write", block))
+            return
+        names = tuple(block)
+        if names != self._names:
+            self._conn.send(("fields", names))
+            self._names = names
+        assert self._ring is not None
+        out = np.frombuffer(self._ring, np.float64, len(cols) * n, offset)
+        np.stack(cols, out=out.reshape(len(cols), n))
+        self._conn.send(("ring", offset, n, self._head))
+
+    def _place(self, nbytes: int) -> int:
+        """The ring's offset for a block of ``nbytes`` (-1 if it does not fit), once the writer
+        has freed it: it waits only when the writer is a ring's length behind."""
+        size = RING_BYTES
+        if nbytes > size // 2:
+            return -1
+        start = self._head
+        if start % size + nbytes > size:  # no room before the end: the ring's start
+            start += size - start % size
+        while start + nbytes - self._freed > size:
+            try:
+                freed = self._reply.recv()  # the end of the oldest block the writer has written
+            except EOFError:
+                gone = "the log's writer process is gone"
+                raise OSError(errno.EPIPE, gone, str(self.path)) from None
+            if isinstance(freed, int):
+                self._freed = freed
+        self._head = start + nbytes
+        return start % size
 
     def close(self, status: str, events: Sequence[Event]) -> None:
         dt = self._timestep
@@ -874,9 +919,10 @@ class McapSink:
                 log.finish(run)
             elif self._conn is not None:
                 try:
-                    self._conn.send_bytes(b"")
                     self._conn.send(("close", run))
                     error = self._reply.recv()  # sent once the file is finished and synced
+                    while isinstance(error, int):  # a block written: its place is free
+                        error = self._reply.recv()
                 finally:
                     self._stop()
         if error:
@@ -886,6 +932,9 @@ class McapSink:
         self._conn.close()
         self._reply.close()
         self._conn = self._reply = None
+        if self._ring is not None:
+            self._ring.close()
+            self._ring = None
         if self._pid is not None:
             pid, self._pid = self._pid, None
             # The file is finished (or the writer gone): the exit status is collected on a
