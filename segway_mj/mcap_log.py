@@ -10,6 +10,7 @@ import multiprocessing as mp
 import os
 import platform
 import signal
+import socket
 import struct
 import threading
 import warnings
@@ -40,7 +41,6 @@ STATE_TYPE = "segway_mj.State"
 SIGNALS_TOPIC = "/segway/signals"  # the pipeline's logged signals (sensing, estimate, motor)
 SIGNALS_TYPE = "segway_mj.Signals"
 NS = 1_000_000_000
-PIPE_BYTES = 1 << 20  # the writer's pipes (Linux's limit for any user)
 RING_BYTES = 2 << 20  # memory shared with the writer process: a dozen planar blocks
 
 
@@ -592,17 +592,17 @@ class _LogFile:
             raise
 
     def write(self, block: dict[str, np.ndarray]) -> None:
-        state, tf = self._state.log, self._tf.log
+        state, tf = _log_call(self._state), _log_call(self._tf)
         times = np.round(block["t"] * NS).astype(np.int64).tolist()
         for t, data in zip(times, encode_rows(block), strict=True):
-            state(data, log_time=t)
+            state(data, t)
         if self._signals:
-            signal = self._signals_channel.log
+            signal = _log_call(self._signals_channel)
             for t, data in zip(times, encode_rows(block, self._signals), strict=True):
-                signal(data, log_time=t)
+                signal(data, t)
         for t, frames in self._frames.transforms(block):
             for data in frames:
-                tf(data, log_time=t)
+                tf(data, t)
         for t, data in self._frames.scenes(block):
             self._scene.log(data, log_time=t)
         self._flush()  # a chunk per block: a killed writer loses one block at most
@@ -647,6 +647,20 @@ class _LogFile:
             pass
 
 
+def _log_call(channel: Any) -> Any:
+    """``channel``'s log call, ``(message bytes, log time ns)``: its ``base`` channel's own
+    where the SDK has one (the typed ``Channel.base``), for the wrapper's ``log`` checks each
+    message's type and encoding first: half of the writer's 2 µs a message, ours bytes all."""
+    log = getattr(getattr(channel, "base", None), "log", None)
+    if log is not None:
+        return log
+
+    def wrapped(data: bytes, log_time: int) -> None:
+        channel.log(data, log_time=log_time)
+
+    return wrapped
+
+
 def _quiet_foxglove() -> None:
     """Foxglove's SDK also reports a failed write through ``logging`` (Python's last-resort
     handler would print it): the log's error line says it once, with the reason."""
@@ -658,26 +672,36 @@ def _quiet_foxglove() -> None:
     sdk.propagate = False
 
 
-def _serve(
-    conn: Any, reply: Any, parent_ends: Sequence[Any], ring: mmap.mmap, stream: IO[bytes],
-    path: Path, *file_args: Any,
-) -> None:  # fmt: skip
-    """The writer process: blocks in, MCAP out; finishes the file even if the parent dies.
-
-    ``conn`` brings ``("fields", names)``, then blocks: ``("ring", offset, rows, end)`` for
-    one in ``ring`` (see :meth:`McapSink.write`; ``end`` goes back on ``reply`` once it is
-    written, freeing its place), ``("write", block)`` for one sent whole; then ``("close",
-    run)``, whose answer on ``reply`` is the finish's error (empty if none).
-    """
-    for end in parent_ends:  # else this process keeps the pipe open, never sees the parent go
-        end.close()
+def _serve(conn: Any, parent_end: Any, ring: mmap.mmap) -> None:
+    """A writer process: one log after another, each as :meth:`McapSink.open` hands it over;
+    it ends when the simulation process closes its end (exits, or retires it when idle)."""
+    parent_end.close()  # else this process keeps the socket open, never sees the parent go
     # Ctrl-C, `timeout`, `kill -TERM -PGID` and a closed terminal reach the whole process
-    # group; the parent decides when the log ends, and a parent that is gone closes the pipe.
+    # group; the parent decides when a log ends, and a parent that is gone closes the socket.
     for sig in STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    while True:
+        try:
+            message = conn.recv()
+            fd = _recv_fd(conn)
+        except (EOFError, OSError):
+            return
+        if not _serve_log(conn, ring, os.fdopen(fd, "wb"), *message[1:]):
+            return
+
+
+def _serve_log(
+    conn: Any, ring: mmap.mmap, stream: IO[bytes], path: Path, file_args: tuple[Any, ...]
+) -> bool:
+    """Write one log: ``conn`` brings ``("fields", names)``, then blocks, ``("ring", offset,
+    rows, end)`` for one in ``ring`` (see :meth:`McapSink.write`; ``end`` goes back once it
+    is written, freeing its place) or ``("write", block)`` for one sent whole; then
+    ``("close", run)``, answered with the finish's error (empty if none). False if the
+    simulation process is gone (the log is then finished as ``aborted``)."""
     error = ""
     try:
+        stream.truncate(0)  # here, not in the simulation process: freeing the old file's blocks
         log: _LogFile | None = _LogFile(stream, path, *file_args)
     except Exception as exc:
         log, error = None, _reason(exc)
@@ -687,8 +711,9 @@ def _serve(
     while True:
         try:
             message = conn.recv()
-        except EOFError:  # the simulation process is gone: keep what it sent
-            message = ("close", {"status": "aborted", "events": "[]"})
+        except (EOFError, ConnectionResetError):  # the simulation process is gone: keep what
+            # it sent (reset, not EOF, when it died with replies of ours unread)
+            message = ("close", {"status": "aborted", "events": "[]"}, False)
         if message[0] == "fields":
             names = message[1]
         elif message[0] in ("ring", "write"):
@@ -703,7 +728,7 @@ def _serve(
                     log.abandon()  # a log with a hole in it is not finished under its name
             if message[0] == "ring":
                 try:
-                    reply.send(message[3])  # its place in the ring is free again
+                    conn.send(message[3])  # its place in the ring is free again
                 except OSError:  # the simulation process is gone
                     pass
         elif message[0] == "close":
@@ -713,10 +738,10 @@ def _serve(
                 except Exception as exc:
                     error = _reason(exc)
             try:
-                reply.send(error)
+                conn.send(error)
             except OSError:
-                pass
-            return
+                return False
+            return len(message) < 3
 
 
 def _ring_block(
@@ -727,31 +752,136 @@ def _ring_block(
     return dict(zip(names, data, strict=True))
 
 
-def _pipe() -> tuple[Any, Any]:
-    """A one-way pipe (reader, writer) whose buffer holds several blocks, so that handing one
-    over does not wait for the writer to read it (the default 64 KiB is less than a block)."""
-    import fcntl
-
-    reader, writer = mp.Pipe(duplex=False)
-    setsize = getattr(fcntl, "F_SETPIPE_SZ", None)  # Linux only
-    if setsize is not None:
-        try:
-            fcntl.fcntl(writer.fileno(), setsize, PIPE_BYTES)
-        except OSError:  # a lower limit (/proc/sys/fs/pipe-max-size): the default serves
-            pass
-    return reader, writer
-
-
-def _reap(pid: int) -> None:
-    """Collect the writer process's exit status once it has torn itself down."""
+def _send_fd(conn: Any, fd: int) -> None:
+    sock = socket.socket(fileno=conn.fileno())  # the connection's own socket, borrowed
     try:
-        os.waitpid(pid, 0)
-    except ChildProcessError:  # collected already (a SIGCHLD handler, a wait for any child)
-        pass
+        socket.send_fds(sock, [b"f"], [fd])
+    finally:
+        sock.detach()
+
+
+def _recv_fd(conn: Any) -> int:
+    sock = socket.socket(fileno=conn.fileno())
+    try:
+        _, fds, _, _ = socket.recv_fds(sock, 1, 1)
+    finally:
+        sock.detach()
+    if not fds:
+        raise EOFError
+    return fds[0]
 
 
 def _reason(exc: BaseException) -> str:
     return (exc.strerror if isinstance(exc, OSError) else None) or str(exc)
+
+
+IDLE_WRITER_S = 10.0  # a writer process kept this long after a log, for the next one
+
+
+class _Writer:
+    """A writer process of this process and its end of their socket (messages, each log
+    file's descriptor, replies), with the memory they share for blocks.
+
+    Kept between logs (see :func:`_take_writer`): forking a large process costs milliseconds,
+    and while the child lives every page the parent writes is copied first; a logged run
+    paid both every time. It is retired after :data:`IDLE_WRITER_S` without a log.
+    """
+
+    def __init__(self) -> None:
+        import foxglove.mcap  # noqa: F401  # loaded before the fork: the writer starts at once
+
+        _foxglove_schemas()
+        conn, child = mp.Pipe()
+        # Shared with the writer process and touched once here, so that handing a block over
+        # is one copy into memory already mapped: no pickling, no copy through the socket.
+        populate = getattr(mmap, "MAP_POPULATE", 0)
+        self.ring = mmap.mmap(-1, RING_BYTES, flags=mmap.MAP_SHARED | populate)
+        # Signals stay blocked across the fork, so none reaches the child before it ignores
+        # them (a handler inherited from the parent would end the writer).
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            with warnings.catch_warnings():
+                # Python warns that fork() in a threaded process may deadlock the child on a
+                # lock another thread held. The writer child takes none: it copies numpy
+                # arrays, compresses and writes a file.
+                warnings.filterwarnings(
+                    "ignore", "This process .* is multi-threaded", DeprecationWarning
+                )
+                # A bare fork, not multiprocessing.Process: at exit multiprocessing would
+                # terminate the writer, which must outlive a dying parent to finish the file.
+                pid = os.fork()
+            if pid == 0:
+                code = 1
+                try:
+                    _serve(child, conn, self.ring)
+                    code = 0
+                finally:
+                    os._exit(code)
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+        child.close()
+        self.pid, self.conn = pid, conn
+        self.gone = threading.Event()
+        # Its exit status is collected as soon as it exits: no zombie, and nobody waits.
+        threading.Thread(target=self._reap, name="mcap-writer-reaper", daemon=True).start()
+
+    def _reap(self) -> None:
+        try:
+            os.waitpid(self.pid, 0)
+        except ChildProcessError:  # collected already (a wait for any child elsewhere)
+            pass
+        self.gone.set()
+
+    def retire(self) -> None:
+        """Close this end: the writer process sees it and exits."""
+        self.conn.close()
+
+
+_pool_lock = threading.Lock()
+_idle: list[tuple[_Writer, threading.Timer]] = []  # this process's writers between logs
+
+
+def _take_writer() -> _Writer:
+    """An idle writer process of this process, or a new one."""
+    with _pool_lock:
+        while _idle:
+            writer, timer = _idle.pop()
+            timer.cancel()
+            if not writer.gone.is_set():
+                return writer
+            writer.retire()
+    return _Writer()
+
+
+def _keep_writer(writer: _Writer) -> None:
+    timer = threading.Timer(IDLE_WRITER_S, _retire_idle, (writer,))
+    timer.daemon = True
+    with _pool_lock:
+        _idle.append((writer, timer))
+    timer.start()
+
+
+def _retire_idle(writer: _Writer) -> None:
+    with _pool_lock:
+        kept = [w for w, _ in _idle]
+        if writer not in kept:
+            return  # taken for a log meanwhile
+        del _idle[kept.index(writer)]
+    writer.retire()
+
+
+def _forget_writers() -> None:
+    """In a forked child (a writer process included): the parent's idle writers are not its
+    own, and a copy of their socket would keep them from seeing the parent go."""
+    global _pool_lock
+    _pool_lock = threading.Lock()
+    for writer, _ in _idle:
+        writer.conn.close()
+    _idle.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_writers)
 
 
 class McapSink:
@@ -759,21 +889,19 @@ class McapSink:
 
     With ``background=True`` (the default where ``fork`` exists) a writer process encodes
     and writes the log on another core while the simulation runs, so logging costs the
-    simulation little more than handing over one block per simulated second. It finishes
-    the file even if the simulating process is killed (status ``aborted``). With
-    ``background=False`` the same writer runs in this process.
+    simulation little more than copying one block per simulated second. It finishes the
+    file even if the simulating process is killed (status ``aborted``). The writer process
+    is kept for the next log for a few seconds (:data:`IDLE_WRITER_S`), and ends with this
+    process. With ``background=False`` the same writer runs in this process.
     """
 
     def __init__(self, path: str | Path, *, background: bool = True) -> None:
         self.path = Path(path)
         self.background = background and hasattr(os, "fork")
         self._log: _LogFile | None = None
-        self._conn: Any = None  # blocks to the writer process
-        self._reply: Any = None  # the writer's word on the finish
+        self._writer: _Writer | None = None
         self._names: tuple[str, ...] = ()  # the columns of a block the writer expects
-        self._ring: mmap.mmap | None = None  # blocks to the writer process
         self._head = self._freed = 0  # bytes put into the ring so far, and freed by the writer
-        self._pid: int | None = None
         self._timestep = 0.0
 
     def open(self, scenario: Scenario, metadata: dict[str, str]) -> None:
@@ -805,10 +933,13 @@ class McapSink:
         check_output(self.path, "mcap")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            stream = self.path.open("wb")
+            # Not truncated here when a writer process takes it: it truncates it itself.
+            flags = os.O_WRONLY | os.O_CREAT | os.O_CLOEXEC
+            fd = os.open(self.path, flags | (0 if self.background else os.O_TRUNC), 0o666)
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
         if not self.background:
+            stream = os.fdopen(fd, "wb")
             try:
                 self._log = _LogFile(stream, self.path, *file_args)
             except BaseException:
@@ -816,74 +947,54 @@ class McapSink:
                 self.path.unlink(missing_ok=True)
                 raise
             return
-        import foxglove.mcap  # noqa: F401  # loaded before the fork: the writer starts at once
-
-        _foxglove_schemas()
-        inbox, outbox = _pipe()
-        reply_in, reply_out = _pipe()
-        # Shared with the writer process and touched once here, so that handing a block over
-        # is one copy into memory already mapped: no pickling, no copy through a pipe.
-        ring = mmap.mmap(-1, RING_BYTES, flags=mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0))
-        # Signals stay blocked across the fork, so none reaches the child before it ignores
-        # them (a handler inherited from the parent would end the writer).
-        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
         try:
-            with warnings.catch_warnings():
-                # Python warns that fork() in a threaded process may deadlock the child on a
-                # lock another thread held. The writer child takes none: it copies numpy
-                # arrays, compresses with zstd and writes a file.
-                warnings.filterwarnings(
-                    "ignore", "This process .* is multi-threaded", DeprecationWarning
-                )
-                # A bare fork, not multiprocessing.Process: at exit multiprocessing would
-                # terminate the writer, which must outlive a dying parent to finish the file.
-                pid = os.fork()
-            if pid == 0:
-                code = 1
-                try:
-                    ends = (outbox, reply_in)
-                    _serve(inbox, reply_out, ends, ring, stream, self.path, *file_args)
-                    code = 0
-                finally:
-                    os._exit(code)
+            self._writer = self._hand_over(fd, file_args)
         finally:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
-        self._pid = pid
-        inbox.close()
-        reply_out.close()
-        stream.close()  # the writer process holds its own copy
-        self._conn, self._reply, self._names = outbox, reply_in, ()
-        self._ring, self._head, self._freed = ring, 0, 0
+            os.close(fd)  # the writer process holds its own copy
+        self._names, self._head, self._freed = (), 0, 0
+
+    def _hand_over(self, fd: int, file_args: tuple[Any, ...]) -> _Writer:
+        """A writer process that has the log file (a kept one, or a new one if it is gone)."""
+        for attempt in range(2):
+            writer = _take_writer()
+            try:
+                writer.conn.send(("open", self.path, file_args))
+                _send_fd(writer.conn, fd)
+                return writer
+            except OSError:
+                writer.retire()
+                if attempt:
+                    raise
+        raise AssertionError("unreachable")
 
     def write(self, block: dict[str, np.ndarray]) -> None:
         with held():  # a Ctrl-C inside would cut the message (or the chunk) in half
             if self._log is not None:
                 self._log.write(block)
-            elif self._conn is not None:
-                self._send(block)
+            elif self._writer is not None:
+                self._send(self._writer, block)
 
-    def _send(self, block: dict[str, np.ndarray]) -> None:
+    def _send(self, writer: _Writer, block: dict[str, np.ndarray]) -> None:
         """Hand ``block`` to the writer process: copied as one (columns, rows) array of doubles
-        into the ring, with a note of where; pickling the columns through the pipe took ten
+        into the ring, with a note of where; pickling the columns through a pipe took ten
         times as long. A block that is not columns of doubles, or too big, goes pickled."""
         cols = list(block.values())
         n = len(cols[0]) if cols else 0
         offset = -1
         if n and all(c.dtype == np.float64 and c.shape == (n,) for c in cols):
-            offset = self._place(len(cols) * n * 8)
+            offset = self._place(writer, len(cols) * n * 8)
         if offset < 0:
-            self._conn.send(("write", block))
+            writer.conn.send(("write", block))
             return
         names = tuple(block)
         if names != self._names:
-            self._conn.send(("fields", names))
+            writer.conn.send(("fields", names))
             self._names = names
-        assert self._ring is not None
-        out = np.frombuffer(self._ring, np.float64, len(cols) * n, offset)
+        out = np.frombuffer(writer.ring, np.float64, len(cols) * n, offset)
         np.stack(cols, out=out.reshape(len(cols), n))
-        self._conn.send(("ring", offset, n, self._head))
+        writer.conn.send(("ring", offset, n, self._head))
 
-    def _place(self, nbytes: int) -> int:
+    def _place(self, writer: _Writer, nbytes: int) -> int:
         """The ring's offset for a block of ``nbytes`` (-1 if it does not fit), once the writer
         has freed it: it waits only when the writer is a ring's length behind."""
         size = RING_BYTES
@@ -894,7 +1005,7 @@ class McapSink:
             start += size - start % size
         while start + nbytes - self._freed > size:
             try:
-                freed = self._reply.recv()  # the end of the oldest block the writer has written
+                freed = writer.conn.recv()  # the end of the oldest block the writer wrote
             except EOFError:
                 gone = "the log's writer process is gone"
                 raise OSError(errno.EPIPE, gone, str(self.path)) from None
@@ -917,30 +1028,22 @@ class McapSink:
             if self._log is not None:
                 log, self._log = self._log, None
                 log.finish(run)
-            elif self._conn is not None:
+            elif self._writer is not None:
+                writer, self._writer = self._writer, None
+                kept = False
                 try:
-                    self._conn.send(("close", run))
-                    error = self._reply.recv()  # sent once the file is finished and synced
+                    writer.conn.send(("close", run))
+                    error = writer.conn.recv()  # sent once the file is finished and synced
                     while isinstance(error, int):  # a block written: its place is free
-                        error = self._reply.recv()
+                        error = writer.conn.recv()
+                    kept = True
                 finally:
-                    self._stop()
+                    if kept:
+                        _keep_writer(writer)
+                    else:
+                        writer.retire()
         if error:
             raise OSError(None, error, str(self.path))
-
-    def _stop(self) -> None:
-        self._conn.close()
-        self._reply.close()
-        self._conn = self._reply = None
-        if self._ring is not None:
-            self._ring.close()
-            self._ring = None
-        if self._pid is not None:
-            pid, self._pid = self._pid, None
-            # The file is finished (or the writer gone): the exit status is collected on a
-            # thread, so that the run does not wait the milliseconds the writer process takes
-            # to tear down its copy of this process's memory.
-            threading.Thread(target=_reap, args=(pid,), name="mcap-reaper", daemon=True).start()
 
 
 def _on_grid(t: float, dt: float) -> float:

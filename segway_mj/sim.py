@@ -693,31 +693,35 @@ def _columns(
     """Log columns of logged rows (step k, qpos (3), qvel (3), commanded torque, internals,
     the pipeline's signals): ``STATE_FIELDS``, then ``signals``."""
     n = len(rows)
-    k = rows[:, 0]
+    # One transposed copy: each column a contiguous row of it, where a copy per column
+    # (strided) cost as much again as the rest of the block.
+    c = np.ascontiguousarray(rows.T)
+    k = c[0]
     t = k * scenario.timestep  # the very products the loop passed to the controller
-    q, v, tau_cmd = rows[:, 1:4], rows[:, 4:7], rows[:, 7]
+    tau_cmd = c[7]
     tau_max = scenario.plant.tau_max
     schedule = workspace.wrench_schedule(scenario)
-    starts = np.array([c[0] for c in schedule])
-    w = np.array([c[1] for c in schedule])[np.searchsorted(starts, k, side="right") - 1]
-    theta = np.ascontiguousarray(q[:, 1])
+    starts = np.array([s[0] for s in schedule])
+    w = np.array([s[1] for s in schedule])[np.searchsorted(starts, k, side="right") - 1]
+    theta = c[2]
     l = scenario.plant.l
     g = scenario.controller.ppc
+    at = c.shape[0] - len(signals)  # the signals come last, after the law's internals
     cols: dict[str, np.ndarray] = {
         "t": t,
         "theta": theta,
-        "theta_dot": np.ascontiguousarray(v[:, 1]),
-        "wheel_angle": q[:, 1] + q[:, 2],
-        "wheel_rate": v[:, 1] + v[:, 2],
-        "x": np.ascontiguousarray(q[:, 0]),
-        "v": np.ascontiguousarray(v[:, 0]),
+        "theta_dot": c[5],
+        "wheel_angle": c[2] + c[3],
+        "wheel_rate": c[5] + c[6],
+        "x": c[1],
+        "v": c[4],
         # What the wheel gets: the motors' torque when they drive it, else the clipped command.
         "tau": (
-            np.ascontiguousarray(rows[:, rows.shape[1] - len(signals) + signals.index("motor_tau")])
+            c[at + signals.index("motor_tau")]
             if "motor_tau" in signals
             else np.clip(tau_cmd, -tau_max, tau_max)
         ),
-        "tau_cmd": np.ascontiguousarray(tau_cmd),
+        "tau_cmd": tau_cmd,
         "b": plant.b_of_theta(theta),
         # The envelope every controller is held to; the PPC reports its own (the same) ρ1.
         "rho1": rho(g.rho1_0, g.rho1_inf, g.l1, t),
@@ -728,10 +732,9 @@ def _columns(
         if name in cols:
             continue
         if name in names:
-            cols[name] = np.ascontiguousarray(rows[:, 8 + names.index(name)])
+            cols[name] = c[8 + names.index(name)]
         else:
             cols[name] = np.full(n, np.nan)
-    at = rows.shape[1] - len(signals)  # the signals come last, after the law's internals
     for i, name in enumerate(signals):
-        cols[name] = np.ascontiguousarray(rows[:, at + i])
+        cols[name] = c[at + i]
     return {f: cols[f] for f in (*STATE_FIELDS, *signals)}

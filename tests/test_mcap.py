@@ -175,3 +175,124 @@ def test_writer_finishes_the_file_when_the_simulation_is_killed(tmp_path):
     assert meta["run"]["status"] == "aborted"
     assert len(cols["t"]) == 3000  # every whole simulated second that was handed over
     assert os.path.getsize(path) > 0
+
+
+KEPT_WRITER = """
+import os, signal, sys, time
+from pathlib import Path
+from segway_mj import mcap_log, scenario
+from segway_mj.controllers import PPC
+from segway_mj.mcap_log import McapSink
+from segway_mj.sim import simulate
+
+def children():
+    out = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and int(
+                (proc / "stat").read_text().rsplit(")", 1)[1].split()[1]
+            ) == os.getpid():
+                out.append(int(proc.name))
+        except (OSError, IndexError, ValueError):
+            pass
+    return sorted(out)
+
+class Kill(PPC):
+    def __call__(self, t, *state):
+        if t >= 1.5:
+            os.kill(os.getpid(), signal.SIGKILL)
+        return super().__call__(t, *state)
+
+mcap_log.IDLE_WRITER_S = float(sys.argv[1])
+sc = scenario.load("paper-fig2", ["duration_s=2"])
+simulate(sc, sinks=[McapSink("first.mcap")])
+print(*children(), flush=True)
+simulate(sc, sinks=[McapSink("second.mcap")])
+print(*children(), flush=True)
+time.sleep(float(sys.argv[2]))
+print(*children(), flush=True)
+simulate(sc, controller=Kill(), sinks=[McapSink("killed.mcap")])
+"""
+
+
+def _gone(pid: int) -> bool:
+    """Whether process ``pid`` has exited and been reaped (a zombie still has its entry)."""
+    import os
+
+    return not os.path.exists(f"/proc/{pid}")
+
+
+def _wait_for(ok, seconds: float = 20.0) -> None:
+    import time
+
+    deadline = time.monotonic() + seconds
+    while not ok():
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("idle_s", [30.0, 0.2], ids=["kept", "retired-when-idle"])
+def test_a_writer_process_kept_between_logs_still_finishes_a_killed_run(tmp_path, idle_s):
+    """One writer process serves a process's logs in turn and is retired when idle; the
+    writer of a run whose process is SIGKILLed still finishes its log as ``aborted``."""
+    import signal
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-c", KEPT_WRITER, str(idle_s), "1.0"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    first, second, later = ([int(p) for p in line.split()] for line in proc.stdout.splitlines())
+    assert len(first) == 1 and second == first  # the same writer wrote both logs
+    if idle_s < 1.0:
+        assert later == []  # retired after idle_s, its exit collected: no zombie
+        assert _gone(first[0])
+    else:
+        assert later == first
+    for name in ("first.mcap", "second.mcap"):
+        cols, _, meta = decode_independently(tmp_path / name)
+        assert meta["run"]["status"] == "completed" and len(cols["t"]) == 2000
+
+    def finished() -> bool:
+        try:
+            decode_independently(tmp_path / "killed.mcap")
+            return True
+        except Exception:
+            return False
+
+    _wait_for(finished)  # the orphaned writer finishes on its own
+    cols, _, meta = decode_independently(tmp_path / "killed.mcap")
+    assert meta["run"]["status"] == "aborted"
+    assert len(cols["t"]) == 1000  # the whole simulated second that was handed over
+    _wait_for(lambda: all(_gone(p) for p in later))  # and then exits
+
+
+def test_a_kept_writer_process_ends_with_its_process(tmp_path):
+    """A process that logged and exits leaves no writer process behind."""
+    import subprocess
+    import sys
+
+    script = (
+        "import os\n"
+        "from segway_mj import scenario\n"
+        "from segway_mj.mcap_log import McapSink\n"
+        "from segway_mj.sim import simulate\n"
+        "simulate(scenario.load('paper-fig2', ['duration_s=1']), sinks=[McapSink('a.mcap')])\n"
+        "kids = [p.name for p in __import__('pathlib').Path('/proc').iterdir() if p.name.isdigit()"
+        " and (p / 'stat').exists() and int((p / 'stat').read_text().rsplit(')', 1)[1].split()[1])"
+        " == os.getpid()]\n"
+        "print(*kids)\n"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    (writer,) = (int(p) for p in proc.stdout.split())
+    _wait_for(lambda: _gone(writer), 10.0)
+    _, _, meta = decode_independently(tmp_path / "a.mcap")
+    assert meta["run"]["status"] == "completed"
