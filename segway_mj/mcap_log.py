@@ -948,7 +948,8 @@ class McapSink:
                 raise
             return
         try:
-            self._writer = self._hand_over(fd, file_args)
+            with held():  # cut between the message and the descriptor, the writer would wait
+                self._writer = self._hand_over(fd, file_args)
         finally:
             os.close(fd)  # the writer process holds its own copy
         self._names, self._head, self._freed = (), 0, 0
