@@ -300,6 +300,7 @@ def test_runs_step_with_mujocos_profiling_clock_off_and_put_it_back():
     """The bindings install ``mjcb_time`` (MjData.timer's clock, a quarter of a step here):
     a run, a sweep's threads and an env step go without it, and it is back afterwards;
     the physics is the same either way."""
+    import contextlib
     import threading
 
     import mujoco
@@ -348,17 +349,9 @@ def test_runs_step_with_mujocos_profiling_clock_off_and_put_it_back():
     for off in (False, True):
         p = Plant(sc.plant, timestep=sc.timestep)
         p.reset(theta=sc.initial.theta)
-        with mjapi.timers_off() if off else _nothing():
+        with mjapi.timers_off() if off else contextlib.nullcontext():
             mujoco.mj_step(p.model, p.data, nstep=200)
         states.append(np.concatenate([p.data.qpos, p.data.qvel]))
         assert (p.data.timer[0].duration > 0) != off  # timed only with the clock on
     assert np.array_equal(states[0], states[1])
     assert run.stats.steps == sc.steps
-
-
-class _nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False

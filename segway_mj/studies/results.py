@@ -163,6 +163,7 @@ def merge_in_order(
         if any(b <= a for a, b in itertools.pairwise(ranks)) or ranks[-1] >= len(rank):
             return None
         spans.append((ranks[0], ranks[-1], path))
+        metadata = schema.metadata  # the last piece's: what a lone part is checked by
         schemas.append(schema.remove_metadata())
         total += rows
     spans.sort()
@@ -172,7 +173,7 @@ def merge_in_order(
         # One part and nothing before it, written with the file's own metadata: it is the
         # results file already (complete and synced); renaming it is the whole merge.
         part = spans[0][2]
-        if pq.read_schema(part).metadata == dict(meta(total)):
+        if metadata == dict(meta(total)):
             move_into(part, output)
             shutil.rmtree(parts_dir(output), ignore_errors=True)
             return total
