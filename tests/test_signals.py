@@ -19,7 +19,7 @@ import pytest
 from segway_mj.mcap_log import read_log
 
 ROOT = Path(__file__).resolve().parent.parent
-RUN = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--set", "duration_s=3600"]
+RUN = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--set", "duration_s=36000"]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
