@@ -657,27 +657,33 @@ def _sweep(args: argparse.Namespace) -> int:
     if args.plot is not None:
         _need_matplotlib("--plot", args.plot)
         plot_path = sweep_mod.plot_path(args.plot, spec.name)
-    ids, made = sweep_mod.validated(spec)  # every run validated before anything is written
-    if plot_path is not None and len(set(axes or spec.plot or spec.axes[:2])) < 2:
-        raise ScenarioError(spec.source, "plot", "--plot needs two swept keys")
     output = args.output or Path("runs") / f"{spec.name}.parquet"
-    _check_writable(output, "-o")
-    if plot_path is not None:
-        _check_writable(plot_path, "--plot")
-    _, note = sweep_mod.resume_state(spec, output, ids)  # refuses a file it would cut down
-    if note is not None:
-        _warn(note)
-    client = None
-    if args.cluster:
-        runner, client = sweep_mod.cluster_runner(args.cluster)
-    else:
+    # The runs on this machine start while the rest are validated; nothing is written
+    # before every run is valid, and a bad one stops them (exit 2).
+    runner: sweep_mod.Runner | None = None
+    if not args.cluster:
         runner = sweep_mod.local_runner(args.workers)
+    client = None
     try:
+        early = None if runner is None else sweep_mod.head_start(runner, spec, output, args.workers)
+        ids, made = sweep_mod.validated(spec, head_start=early)
+        if plot_path is not None and len(set(axes or spec.plot or spec.axes[:2])) < 2:
+            raise ScenarioError(spec.source, "plot", "--plot needs two swept keys")
+        _check_writable(output, "-o")
+        if plot_path is not None:
+            _check_writable(plot_path, "--plot")
+        _, note = sweep_mod.resume_state(spec, output, ids)  # refuses a file it would cut down
+        if note is not None:
+            _warn(note)
+        if runner is None:
+            runner, client = sweep_mod.cluster_runner(args.cluster)
         parallel = 2 * len(client.nthreads()) if client is not None else args.workers
         result = sweep_mod.run_sweep(
             spec, output, runner, workers=parallel, ids=ids, made=made, rows=False
         )
     finally:
+        if runner is not None:
+            sweep_mod.close_runner(runner)
         if client is not None:
             client.close()
     del made

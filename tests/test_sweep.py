@@ -91,6 +91,60 @@ def test_parallel_and_sequential_sweeps_are_identical(tmp_path: Path) -> None:
     assert {"plant.m", "initial.theta_deg", "settle_time", "envelope_kept"} <= set(rows[0])
 
 
+def test_runs_started_while_the_sweep_is_validated_are_the_runs_it_keeps(
+    tmp_path: Path,
+) -> None:
+    """The head start: the first chunks' runs start as their scenarios are made; the sweep
+    takes those very runs (not run again) and its rows equal a sequential sweep's."""
+    spec = sweep_mod.load(write(tmp_path))
+    out = tmp_path / "early.parquet"
+    runner = sweep_mod.local_runner(2)
+    ids, made = sweep_mod.validated(spec, head_start=sweep_mod.head_start(runner, spec, out, 2))
+    early = {i: runner._early[id(sc)][1] for i, sc in made.items()}
+    assert len(early) == 9  # 9 runs: within the chunks a runner holds at once
+    par = sweep_mod.run_sweep(spec, out, runner, progress=False, workers=2, ids=ids, made=made)
+    assert not runner._early and all(f.done() for f in early.values())
+    seq = sweep_mod.run_sweep(
+        spec, tmp_path / "seq.parquet", sweep_mod.local_runner(1), progress=False
+    )
+    same(par["rows"], seq["rows"])
+    for i, f in early.items():  # each row is its head-started run's summary
+        assert par["rows"][i]["settle_time"] == f.result().settle_time
+    # Nothing to start where the results file is already there (a resume), nor on one worker.
+    assert sweep_mod.head_start(runner, spec, out, 2) is None
+    one = sweep_mod.local_runner(1)
+    sweep_mod.validated(spec, head_start=sweep_mod.head_start(one, spec, tmp_path / "n", 1))
+    assert not one._early
+
+
+def test_a_bad_run_late_in_a_sweep_stops_the_runs_started_and_writes_nothing(
+    tmp_path: Path,
+) -> None:
+    """Runs of ten hours each start while the rest are validated; the tenth is invalid:
+    exit 2 at once (the runs stopped, not waited for), one line, nothing written."""
+    import subprocess
+    import sys
+    import time
+
+    text = SPEC.replace('set = ["duration_s=6"]', 'set = ["duration_s=36000"]').replace(
+        '"plant.m" = [40.0, 80.0, 120.0]', '"plant.m" = [40.0, 80.0, 120.0, -5.0]'
+    )
+    path = write(tmp_path, text)
+    start = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-m", "segway_mj.cli", "sweep", str(path), "-o",
+         str(tmp_path / "never.parquet"), "--workers", "2"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    took = time.monotonic() - start
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "plant.m" in proc.stderr and "> 0" in proc.stderr
+    assert "at plant.m=-5.0, initial.theta_deg=10.0" in proc.stderr, proc.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["small.toml"]
+    # A ten-hour run takes over a minute here: the nine started were stopped, not finished.
+    assert took < 45, took
+
+
 def test_a_dask_local_cluster_gives_the_local_results(tmp_path: Path) -> None:
     distributed = pytest.importorskip("dask.distributed")
     spec = sweep_mod.load(write(tmp_path))

@@ -11,9 +11,9 @@
 Single runs: a scenario's closed loop on each path (the check path, the callback hook, MCAP
 and Rerun logging, a Python controller) against the same number of bare ``mj_step`` calls,
 in MuJoCo's own C loop (``mj_step(m, d, nstep=n)``) and in a Python loop. Sweeps: simulated
-steps per second of the batch engine (one thread, every core), of ``segway-mj sweep``
-itself (results written), against ``mujoco.rollout`` on every core replaying each run's own
-torques open loop (the same trajectories without the law): the ceiling.
+steps per second of the batch engine, of ``segway-mj sweep`` itself (results written) and of
+``mujoco.rollout`` replaying each run's own torques open loop (the same trajectories without
+the law: the ceiling), each on one thread and on every core.
 Each figure is the best of N rounds (a round runs every case once, so that the cases compared
 see the same machine), all in this one process on the same model.
 """
@@ -71,6 +71,15 @@ def _best_of_rounds(cases: dict[str, Any], repeat: int) -> dict[str, float]:
         for case, fn in cases.items():
             best[case] = min(best[case], _best(fn, 1))
     return best
+
+
+def _rounds(cases: dict[Any, Any], repeat: int) -> list[dict[Any, float]]:
+    """Each round's time of every case, the order reversed every other round: a drift of the
+    machine's speed during a round then weighs on every case alike, over two rounds."""
+    order, times = list(cases), []
+    for r in range(repeat):
+        times.append({case: _best(cases[case], 1) for case in (order[::-1] if r % 2 else order)})
+    return times
 
 
 def single_bench(name: str, repeat: int) -> int:
@@ -264,13 +273,14 @@ def _sweep_file(folder: Path, runs: int, duration: float, *, plants: bool = True
 def _sweep_cases(
     spec_path: Path, scs: list[Any], out: Path, cores: int
 ) -> tuple[dict[str, Any], int]:
-    """The sweep engine's ways to run ``scs``, the open-loop rollout ceiling last; and the
-    physics steps the closed loops take (a run that falls or diverges stops early).
+    """The ways to run ``scs``, each on one thread and on every core (keys ``(engine,
+    threads)``), the open-loop rollout ceiling last; and the physics steps the closed loops
+    take (a run that falls or diverges stops early).
 
     ``segway-mj sweep`` is the command's ``main`` in this process (validation, the runs,
-    the parts, the merge, the summary read from the file: the target's rate); the same
-    command in a fresh process adds the interpreter's start-up and the imports (wall time,
-    beside it)."""
+    the parts, the merge, the summary read from the file: the target's rate), on one thread
+    with ``--workers 1`` (its own sequential rate); the same command in a fresh process adds
+    the interpreter's start-up and the imports (wall time, beside it)."""
     from mujoco import rollout
 
     from segway_mj.batch import simulate_batch
@@ -293,58 +303,87 @@ def _sweep_cases(
         tau = run.log["tau_cmd"]
         control[i, : len(tau) * sc.hold, 0] = np.repeat(tau, sc.hold)
         closed += run.stats.steps
+    one_data = [mujoco.MjData(models[0])]
     datas = [mujoco.MjData(models[0]) for _ in range(cores)]
 
-    command = ["sweep", str(spec_path), "-o", str(out)]
+    def cli_sweep(*extra: str) -> Any:
+        def sweep() -> None:
+            out.unlink(missing_ok=True)
+            with (
+                contextlib.redirect_stdout(io.StringIO()),
+                contextlib.redirect_stderr(io.StringIO()),
+            ):
+                assert cli_main(["sweep", str(spec_path), "-o", str(out), *extra]) == 0
 
-    def cli_sweep() -> None:
-        out.unlink(missing_ok=True)
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            assert cli_main(command) == 0
+        return sweep
 
     def fresh_process() -> None:
         out.unlink(missing_ok=True)
+        command = ["sweep", str(spec_path), "-o", str(out)]
         subprocess.run([sys.executable, "-m", "segway_mj.cli", *command], check=True,
                        capture_output=True)  # fmt: skip
 
+    ceiling = "mujoco.rollout open loop: the ceiling"
     cases = {
-        "batch engine, sequential (1 thread)": lambda: simulate_batch(scs, nthread=1),
-        f"batch engine, every core ({cores} threads)": lambda: simulate_batch(scs, nthread=0),
-        "segway-mj sweep (results written)": cli_sweep,
-        "  the same, a fresh process (wall time)": fresh_process,
-        f"mujoco.rollout open loop ({cores} threads): ceiling": lambda: rollout.rollout(
-            models, datas, state, control
-        ),
+        ("batch engine (segway_mj.batch)", 1): lambda: simulate_batch(scs, nthread=1),
+        ("batch engine (segway_mj.batch)", cores): lambda: simulate_batch(scs, nthread=0),
+        ("segway-mj sweep (results written)", 1): cli_sweep("--workers", "1"),
+        ("segway-mj sweep (results written)", cores): cli_sweep(),
+        ("  the same, a fresh process (wall time)", cores): fresh_process,
+        (ceiling, 1): lambda: rollout.rollout(models, one_data, state, control),
+        (ceiling, cores): lambda: rollout.rollout(models, datas, state, control),
     }
     return cases, closed
 
 
+def _print_sweep_size(
+    runs: int, rounds: list[dict[Any, float]], work: dict[Any, int], cores: int
+) -> None:
+    """One line per engine: its best rates, and the medians over the rounds of its speed-up
+    and of its fraction of the ceiling (the last case), each ratio taken within a round."""
+    best = {k: work[k] / min(r[k] for r in rounds) for k in work}
+    top = list(work)[-1]
+
+    def ratio(a: Any, b: Any) -> float:
+        return float(np.median([work[a] * r[b] / (work[b] * r[a]) for r in rounds]))
+
+    for engine in dict.fromkeys(k[0] for k in work):
+        every, one = (engine, cores), (engine, 1)
+        seq = f"{best[one]:10.0f}" if one in work else f"{'':10s}"
+        up = f"{ratio(every, one):9.2f}" if one in work else f"{'':9s}"
+        print(f"{runs:6d} {engine:40s} {seq} {best[every]:10.0f} {up} {ratio(every, top):9.2f}")
+
+
 def sweep_bench(sizes: list[int], duration: float, repeat: int, plants: bool = True) -> int:
-    from segway_mj.batch import simulate_batch
+    """Every engine on one thread and on every core, in the same rounds: the speed-up of
+    each (the rollout's own tells what this machine's cores give at that moment) and its
+    rate on every core against the ceiling's."""
     from segway_mj.studies import sweep as sweep_mod
 
     cores = os.cpu_count() or 1
     loads = os.getloadavg()
     keys = "plant.m x plant.l" if plants else "theta(0) x zeta(0), one plant"
     print(f"sweeps of paper-fig2 over {keys} ({duration:g} s at 1 kHz), {cores} cores")
-    print(f"{'runs':>6s} {'case':44s} {'steps/s':>10s} {'/ceiling':>9s} {'/sequential':>12s}")
+    print(f"{'runs':>6s} {'engine':40s} {'1 thread':>10s} {f'{cores} threads':>10s} "
+          f"{'speed-up':>9s} {'/ceiling':>9s}  (steps/s)")  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
+        warm = _sweep_file(Path(tmp), 4, 0.1, plants=plants)  # imports, caches: not timed
+        _rounds(_sweep_cases(warm, sweep_mod.scenarios(sweep_mod.load(warm)), Path(tmp) /
+                             "warm.parquet", cores)[0], 1)  # fmt: skip
         for runs in sizes:
             spec_path = _sweep_file(Path(tmp), runs, duration, plants=plants)
             scs = sweep_mod.scenarios(sweep_mod.load(spec_path))
             steps = sum(sc.steps for sc in scs)
             out = Path(tmp) / f"bench-{runs}.parquet"
-            simulate_batch(scs[:2], nthread=1)  # compiled code loaded before timing
-            reps = repeat if runs <= 512 else 1
+            reps = repeat if runs <= 512 else max(1, repeat // 2)
             cases, closed = _sweep_cases(spec_path, scs, out, cores)
             with timers_off():  # as segway-mj steps; the ceiling's rollout threads too
-                best = _best_of_rounds(cases, reps)
-            rates = {case: (steps if "ceiling" in case else closed) / t for case, t in best.items()}
-            ceiling = rates[list(cases)[-1]]
-            seq = rates[next(iter(cases))]
-            for case, r in rates.items():
-                print(f"{runs:6d} {case:44s} {r:10.0f} {r / ceiling:9.2f} {r / seq:12.2f}")
-    print("(targets: segway-mj sweep >= 0.9 of the ceiling, >= 1.9x sequential on 2 cores;")
+                rounds = _rounds(cases, reps)
+            work = {k: steps if "ceiling" in k[0] else closed for k in cases}
+            _print_sweep_size(runs, rounds, work, cores)
+    print(f"(rates: the best of {repeat} rounds ({max(1, repeat // 2)} above 512 runs); ratios: "
+          "their median, each taken within a round;")  # fmt: skip
+    print(" targets: segway-mj sweep >= 0.9 of the ceiling, >= 1.9x its one thread on 2 cores;")
     print(" load average before and after: " + ", ".join(f"{x:.2f}" for x in loads)
           + f" / {', '.join(f'{x:.2f}' for x in os.getloadavg())})")  # fmt: skip
     return 0

@@ -241,16 +241,50 @@ def run_ids(sweep: Sweep) -> list[str]:
 KEEP_MADE = 4096
 
 
-def validated(sweep: Sweep, keep: int = KEEP_MADE) -> tuple[list[str], dict[int, Scenario]]:
+def validated(
+    sweep: Sweep, keep: int = KEEP_MADE, head_start: Callable[[Scenario], bool] | None = None
+) -> tuple[list[str], dict[int, Scenario]]:
     """:func:`run_ids`, and the scenarios made on the way (index → scenario) when the sweep
-    has at most ``keep`` runs (else none): :func:`run_sweep` runs those as they are."""
+    has at most ``keep`` runs (else none): :func:`run_sweep` runs those as they are.
+    ``head_start`` (:func:`head_start`'s) is given each scenario as soon as it is made, and
+    says whether it started its run (then the scenario is kept, whatever the size)."""
     ids, made = [], {}
     small = len(sweep.points) <= keep
     for i, sc in enumerate(iter_scenarios(sweep)):
         ids.append(run_id(sc))
-        if small:
-            made[i] = sc
+        if (head_start is not None and head_start(sc)) or small:
+            made[i] = sc  # (a run started: its chunk must be given this very scenario)
     return ids, made
+
+
+def head_start(
+    runner: Runner, sweep: Sweep, output: Path, workers: int
+) -> Callable[[Scenario], bool] | None:
+    """What :func:`validated` gives each run to start it while the rest are validated: the
+    runner's ``head_start`` (:class:`LocalRunner`'s), for the runs of the chunks it holds at
+    once; None for a runner without one, or when ``output`` is there already (a resumed
+    sweep knows which runs to skip only once every id is known). Nothing is written before
+    every run is valid: a bad run stops the sweep and :func:`close_runner` the runs."""
+    start = getattr(runner, "head_start", None)
+    if start is None or os.path.lexists(output) or results.part_paths(output):
+        return None
+    given = [0, 0]  # runs given, runs to give
+
+    def give(sc: Scenario) -> bool:
+        if given[0] == 0:  # the chunks' size, as run_sweep will cut them
+            size = chunk_size(sweep, len(sweep.points), workers, sc.steps)
+            given[1] = (2 * getattr(runner, "workers", 1) + 1) * size
+        given[0] += 1
+        return given[0] <= given[1] and bool(start(sc))
+
+    return give
+
+
+def close_runner(runner: Runner) -> None:
+    """Stop the runs a runner was given a head start on (when the sweep does not go on)."""
+    close = getattr(runner, "close", None)
+    if close is not None:
+        close()
 
 
 def run_id(sc: Scenario) -> str:
@@ -272,15 +306,58 @@ Chunks = Iterator[tuple[int, list[Scenario]]]
 Runner = Callable[[Chunks, Progressed], Iterator[tuple[int, list[RunSummary]]]]
 
 
-def local_runner(workers: int = 0) -> Runner:
+def local_runner(workers: int = 0) -> LocalRunner:
     """Chunks on this machine. ``workers`` (0: one per core) threads of this process run
     compiled laws (they release the GIL: the cores run in parallel); a chunk with a Python
     (``module:Class``) controller goes to a process per worker instead. ``workers=1`` runs
     the chunks here, one after another (the sequential sweep)."""
-    workers = workers or os.cpu_count() or 1
+    return LocalRunner(workers or os.cpu_count() or 1)
 
-    def run(chunks: Chunks, progressed: Progressed) -> Iterator[tuple[int, list[RunSummary]]]:
-        if workers == 1:
+
+class LocalRunner:
+    """:func:`local_runner`'s runner. Its threads may be given runs to start while the rest
+    of the sweep is still being validated (:meth:`head_start`): their summaries wait for the
+    chunk that holds them, and :meth:`close` stops them if the sweep does not go ahead."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self._threads: ThreadPoolExecutor | None = None
+        self._cancel = threading.Event()
+        self._early: dict[int, tuple[Scenario, Future[RunSummary]]] = {}
+
+    def _pool(self) -> ThreadPoolExecutor:
+        if self._threads is None:
+            self._cancel = threading.Event()
+            self._threads = ThreadPoolExecutor(self.workers, thread_name_prefix="segway-mj-sweep")
+        return self._threads
+
+    def head_start(self, sc: Scenario) -> bool:
+        """Start ``sc``'s run now if it runs on the threads (a compiled law, several
+        workers): whether it did. The chunk that holds this very scenario object takes its
+        summary."""
+        if self.workers == 1 or not is_compiled(sc):
+            return False
+        self._early[id(sc)] = (sc, self._pool().submit(run_one, sc, self._cancel))
+        return True
+
+    def _run_of(self, sc: Scenario) -> Future[RunSummary]:
+        early = self._early.pop(id(sc), None)
+        if early is not None and early[0] is sc:
+            return early[1]
+        return self._pool().submit(run_one, sc, self._cancel)
+
+    def close(self) -> None:
+        """Stop the runs in flight (within a fraction of a second) and the threads."""
+        self._cancel.set()
+        self._early.clear()
+        if self._threads is not None:
+            self._threads.shutdown(wait=True, cancel_futures=True)
+            self._threads = None
+
+    def __call__(
+        self, chunks: Chunks, progressed: Progressed
+    ) -> Iterator[tuple[int, list[RunSummary]]]:
+        if self.workers == 1:
             for i, chunk in chunks:
 
                 def part(f: float, n: int = len(chunk)) -> None:
@@ -288,38 +365,33 @@ def local_runner(workers: int = 0) -> Runner:
 
                 yield i, simulate_batch(chunk, nthread=1, on_progress=part)
             return
-        threads = ThreadPoolExecutor(workers, thread_name_prefix="segway-mj-sweep")
         processes: ProcessPoolExecutor | None = None
-        cancel = threading.Event()
 
         def submit(chunk: list[Scenario]) -> Future[list[RunSummary]]:
             nonlocal processes
             if all(is_compiled(sc) for sc in chunk):
                 # Run by run, so that no thread idles at the end of another's chunk.
-                return _gathered([threads.submit(run_one, sc, cancel) for sc in chunk])
+                return _gathered([self._run_of(sc) for sc in chunk])
             if processes is None:
                 # fork starts a worker in milliseconds; the workers only run MuJoCo, numpy
                 # and the user's controller.
                 method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-                processes = ProcessPoolExecutor(workers, mp_context=mp.get_context(method))
+                processes = ProcessPoolExecutor(self.workers, mp_context=mp.get_context(method))
             return processes.submit(_remote_chunk, chunk)
 
         finished = False
         try:
-            yield from _bounded(chunks, submit, 2 * workers + 1)
+            yield from _bounded(chunks, submit, 2 * self.workers + 1)
             finished = True
         finally:
             # On Ctrl-C: what finished was handed over; the runs in flight stop now.
-            cancel.set()
-            threads.shutdown(wait=True, cancel_futures=True)
+            self.close()
             if processes is not None:
                 procs = list((getattr(processes, "_processes", None) or {}).values())
                 processes.shutdown(wait=finished, cancel_futures=True)
                 if not finished:
                     for proc in procs:
                         proc.terminate()
-
-    return run
 
 
 def _gathered(runs: list[Future[RunSummary]]) -> Future[list[RunSummary]]:
@@ -741,14 +813,18 @@ def run_sweep(
     """
     from segway_mj.progress import Progress
 
-    if ids is None:
-        ids, made = validated(sweep)
-    ids = list(ids)
+    try:  # nothing is written until every run is valid; a bad one stops the head start
+        if ids is None:
+            ids, made = validated(sweep, head_start=head_start(runner, sweep, output, workers))
+        ids = list(ids)
+        done, note = resume_state(sweep, output, ids)
+        maker = _Maker(sweep, made)
+    except BaseException:
+        close_runner(runner)
+        raise
     order = {rid: i for i, rid in enumerate(ids)}
-    done, note = resume_state(sweep, output, ids)
     recompute = note is not None
     todo = [i for i, rid in enumerate(ids) if rid not in done]
-    maker = _Maker(sweep, made)
     first = (made or {}).get(todo[0]) if todo else None  # looked at, not taken
     steps = (first or maker.make(todo[0])).steps if todo else 0
     size = chunk_size(sweep, len(todo), workers, steps)  # ``workers``: chunks run at once
@@ -785,6 +861,7 @@ def run_sweep(
     except KeyboardInterrupt:
         interrupted = True
     finally:  # every exit path merges what finished into the results file
+        close_runner(runner)  # (the runner's own end did, unless it never started)
         expects = {run_id(sc): sc.expect for sc in iter_scenarios(sweep)} if recompute else None
         n_rows = merge_results(output, sweep, order, expects=expects)
     return {
