@@ -684,7 +684,12 @@ def xvfb() -> Iterator[str]:
 
 
 def test_spawn_opens_a_viewer_on_loopback_that_receives_the_run(tmp_path: Path) -> None:
-    from rerun.experimental import ViewerClient
+    import rerun
+
+    # rerun.Viewer from 0.46 on; before it, the same client as rerun.experimental.ViewerClient.
+    viewer_client = getattr(rerun, "Viewer", None)
+    if viewer_client is None:
+        from rerun.experimental import ViewerClient as viewer_client
 
     port = free_port()
     url = f"rerun+http://127.0.0.1:{port}/proxy"
@@ -709,7 +714,7 @@ def test_spawn_opens_a_viewer_on_loopback_that_receives_the_run(tmp_path: Path) 
             assert viewer is not None, "no viewer listens at the spawned URL"
             assert os.path.basename(os.readlink(f"/proc/{viewer}/exe")) == "rerun"
             assert os.getsid(viewer) != os.getsid(0)  # detached: it outlives the run
-            client = ViewerClient.connect(url)
+            client = viewer_client.connect(url)
             deadline = time.monotonic() + 60.0
             while True:  # the viewer holds the whole run: sim_time up to its verdict (3 s)
                 ends = [
