@@ -264,7 +264,7 @@ def head_start(
     runner's ``head_start`` (:class:`LocalRunner`'s), for the runs of the chunks it holds at
     once; None for a runner without one, or when ``output`` is there already (a resumed
     sweep knows which runs to skip only once every id is known). Nothing is written before
-    every run is valid: a bad run stops the sweep and :func:`close_runner` the runs."""
+    every run is valid: a bad run stops the sweep, and :func:`close_runner` the runs started."""
     start = getattr(runner, "head_start", None)
     if start is None or os.path.lexists(output) or results.part_paths(output):
         return None
