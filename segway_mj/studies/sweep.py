@@ -323,6 +323,7 @@ class LocalRunner:
         self.workers = workers
         self._threads: ThreadPoolExecutor | None = None
         self._cancel = threading.Event()
+        # Started runs by their scenario's id(); the scenario is held, so no id is reused.
         self._early: dict[int, tuple[Scenario, Future[RunSummary]]] = {}
 
     def _pool(self) -> ThreadPoolExecutor:
@@ -342,9 +343,7 @@ class LocalRunner:
 
     def _run_of(self, sc: Scenario) -> Future[RunSummary]:
         early = self._early.pop(id(sc), None)
-        if early is not None and early[0] is sc:
-            return early[1]
-        return self._pool().submit(run_one, sc, self._cancel)
+        return early[1] if early is not None else self._pool().submit(run_one, sc, self._cancel)
 
     def close(self) -> None:
         """Stop the runs in flight (within a fraction of a second) and the threads."""
