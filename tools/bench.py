@@ -63,16 +63,6 @@ def _best(fn, repeat: int) -> float:
     return best
 
 
-def _best_of_rounds(cases: dict[str, Any], repeat: int) -> dict[str, float]:
-    """The best time of each case over ``repeat`` rounds, each round running every case once:
-    on a shared machine whose speed drifts, the cases of one round see the same machine."""
-    best = dict.fromkeys(cases, float("inf"))
-    for _ in range(repeat):
-        for case, fn in cases.items():
-            best[case] = min(best[case], _best(fn, 1))
-    return best
-
-
 def _rounds(cases: dict[Any, Any], repeat: int) -> list[dict[Any, float]]:
     """Each round's time of every case, the order reversed every other round: a drift of the
     machine's speed during a round then weighs on every case alike, over two rounds."""
@@ -80,6 +70,13 @@ def _rounds(cases: dict[Any, Any], repeat: int) -> list[dict[Any, float]]:
     for r in range(repeat):
         times.append({case: _best(cases[case], 1) for case in (order[::-1] if r % 2 else order)})
     return times
+
+
+def _best_of_rounds(cases: dict[str, Any], repeat: int) -> dict[str, float]:
+    """The best time of each case over ``repeat`` rounds (:func:`_rounds`): on a shared
+    machine whose speed drifts, the cases of one round see the same machine."""
+    rounds = _rounds(cases, repeat)
+    return {case: min(r[case] for r in rounds) for case in cases}
 
 
 def single_bench(name: str, repeat: int) -> int:
