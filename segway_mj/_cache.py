@@ -1,11 +1,14 @@
 """numba's on-disk cache, kept true to the sources: a cached function is checked only against
 its own file, so one that inlines a function from another file would run that file's old
-code after it changed; any change to the package's sources clears the package's caches."""
+code after it changed; any change to the package's sources clears the package's caches, and
+so does another MuJoCo release (the compiled code holds its ``mjtState`` bits as constants
+and calls its library)."""
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
+from importlib import metadata
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
@@ -14,6 +17,9 @@ STAMP = PACKAGE / "__pycache__" / "numba-sources.sha256"
 
 def sources_digest(root: Path = PACKAGE) -> str:
     h = hashlib.sha256()
+    for dist in ("mujoco", "mujoco-core", "numba"):
+        with contextlib.suppress(metadata.PackageNotFoundError):
+            h.update(f"{dist}=={metadata.version(dist)}\n".encode())
     for path in sorted(root.rglob("*.py")):
         if "__pycache__" not in path.parts:
             h.update(str(path.relative_to(root)).encode())

@@ -192,7 +192,7 @@ def run_compiled(
     d.qvel[:] = [ini.v, ini.theta_dot, ini.v / r - ini.theta_dot]
     mujoco.mj_forward(m, d)
     chassis = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")
-    ws = workspace.build(sc, law, nbody=m.nbody, chassis=chassis, data=d)
+    ws = workspace.build(sc, law, nbody=m.nbody, nv=m.nv, chassis=chassis, data=d)
     # Long runs go in slices so that a cancelled sweep stops within a second or so.
     slice_steps = 100_000
     done = 0

@@ -31,6 +31,12 @@ SCENARIO_DIR = resource_dir("scenarios")
 BUILTIN_CONTROLLERS = tuple(LAWS)
 MAX_DURATION = 1e5  # s: beyond any balancing study, and a bound on what a run may hold
 MIN_TIMESTEP = 1e-5  # s: a hundred times finer than the default
+# N·m and N: a thousand times the largest push or pitch torque a person or a kerb gives a
+# Segway, and four orders below MuJoCo's mjMAXVAL (1e10), past which what the engine does with
+# an applied wrench (blow up, reset the state, or drop it) depends on its release.
+MAX_WRENCH = 1e6
+# The TOML keys of a wrench: each is bounded by MAX_WRENCH in magnitude.
+_WRENCH_KEYS = frozenset({"torque_nm", "fx_n", "fy_n", "fz_n"})
 # A name becomes a file name (runs/NAME-CONTROLLER.mcap, runs/NAME.parquet): no '/', no '..'.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 DISTURBANCE_KINDS = ("pitch_torque", "force")
@@ -484,6 +490,10 @@ class _Reader:
             raise self.fail(full, f"must be > 0, got {v!r}")
         if nonneg and v < 0:
             raise self.fail(full, f"must be >= 0, got {v!r}")
+        if key in _WRENCH_KEYS and not abs(v) <= MAX_WRENCH:
+            raise self.fail(
+                full, f"must be within ±{MAX_WRENCH:.0e} (a physical bound on a wrench), got {v!r}"
+            )
         return v
 
     def num(

@@ -356,6 +356,7 @@ class _Run:
             scenario,
             self.law,
             nbody=m.nbody,
+            nv=m.nv,
             chassis=plant.chassis_id,
             row_capacity=1 if quiet else self.chunk // hold + 1,
             pipeline=self.pipeline,
@@ -554,6 +555,11 @@ class _Run:
             return "error", [Event(t, "torque_not_finite", detail)]
         elif why == kn.STOP_UNSTABLE:
             detail = f"a state component reached {value:.3g}: the simulation blew up"
+        elif why == kn.STOP_ACCELERATION:
+            detail = (
+                f"an acceleration reached {value:.3g} (bound {kn.MAX_ACCELERATION:.0e}): "
+                "the simulation blew up"
+            )
         else:
             detail = f"MuJoCo reset the state ({_warnings(self.plant.data)}): it blew up"
         return "diverged", [Event(t, workspace.STOP_NAMES[why], detail)]

@@ -36,17 +36,23 @@ from reliability import (
 
 from segway_mj.mcap_log import read_log
 
+# A feather of a Segway (every mass and inertia at its smallest) given a 1 kN·m pitch pulse:
+# an acceleration of 1e9 rad/s² in the first step of the pulse, on every MuJoCo release.
 BLOW_UP = """name = "blow-up"
 duration_s = 3.0
 
-[initial]
-theta_deg = 5.0
+[plant]
+m = 1e-3
+M = 1e-3
+l = 1e-3
+Ib = 1e-6
+Iw = 1e-6
 
 [[disturbance]]
 kind = "pitch_torque"
 start_s = 1.0
 end_s = 1.5
-torque_nm = 1e300
+torque_nm = 1e3
 """
 
 SWEEP = """name = "faults"
@@ -107,6 +113,7 @@ def test_a_blow_up_ends_the_run_at_its_step_with_a_named_verdict(
     out, err = capsys.readouterr()
     assert code == 1 and err == ""
     assert "status            simulation_unstable at t = 1.001 s" in out
+    assert "an acceleration reached 9.99e+08 (bound 1e+08)" in out
     assert not (work / "MUJOCO_LOG.TXT").exists()  # MuJoCo's own log file stays off
     cols, meta = read_log(work / "b.mcap")
     assert meta["run"]["status"] == "diverged"
@@ -137,14 +144,14 @@ def test_a_blow_up_in_check_and_in_a_sweep_is_a_named_row(
     assert err == ""
     assert "simulation_unstable at t = 1.001 s" in out and "1 passed, 1 failed" in out
     (work / "bs.toml").write_text(
-        'name = "bs"\nbase = "blow-up.toml"\n[grid]\n"disturbance.0.torque_nm" = [1e300, 10.0]\n'
+        'name = "bs"\nbase = "blow-up.toml"\n[grid]\n"disturbance.0.torque_nm" = [1e3, 1e-6]\n'
     )
     code = cli_in_process(["sweep", "bs.toml", "-o", "bs.parquet"])  # the process pool
     _, err = capsys.readouterr()
     assert code == 0, err
     got = {r["disturbance.0.torque_nm"]: r for r in rows(work / "bs.parquet")}
-    assert got[1e300]["diverged"] and got[1e300]["reason"] == "simulation_unstable"
-    assert not got[10.0]["diverged"]
+    assert got[1e3]["diverged"] and got[1e3]["reason"] == "simulation_unstable"
+    assert not got[1e-6]["diverged"]
     assert not (work / "MUJOCO_LOG.TXT").exists()
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from engine import stored
 
 from segway_mj import scenario
 from segway_mj.actuation import motor as am
@@ -257,26 +258,50 @@ def test_an_ideal_torque_limit_on_top_of_the_motor_is_refused() -> None:
 
 # ---------------------------------------------------------------- the motors in the closed loop
 
-# paper-fig2 (3 s) before motors existed: (θ, τ) at steps 0, 250, 1000, 2999, and peak |τ|.
+# paper-fig2 (3 s) before motors existed: (θ, τ) at steps 0, 250, 1000, 2999, and peak |τ|,
+# per engine (tests/engine.py; the PPC's on 4.0.1 from before, the rest recorded when the
+# range was widened to 4.1: the same code).
 BEFORE = {
-    "ppc": (
-        [
-            (0.3490658503988659, 0.0),
-            (0.4784112633416237, 306.68621581690684),
-            (-0.11649481004576492, -27.959922461318822),
-            (-0.02244361062107946, -3.704898284881596),
-        ],
-        347.9547426537793,
-    ),
-    "lqr": (
-        [
-            (0.3490658503988659, 576.6172037101883),
-            (-0.01103544280291338, -49.69215042651604),
-            (-0.05588162868302122, -9.13683282929641),
-            (0.008444684781252139, 1.527190201031324),
-        ],
-        576.6172037101883,
-    ),
+    "mujoco 4.0.1 scipy 1.17.1": {
+        "ppc": (
+            [
+                (0.3490658503988659, 0.0),
+                (0.4784112633416237, 306.68621581690684),
+                (-0.11649481004576492, -27.959922461318822),
+                (-0.02244361062107946, -3.704898284881596),
+            ],
+            347.9547426537793,
+        ),
+        "lqr": (
+            [
+                (0.3490658503988659, 576.6172037072729),
+                (-0.011035442801421427, -49.69215042602326),
+                (-0.05588162868303817, -9.136832829319697),
+                (0.008444684780919332, 1.5271902009744451),
+            ],
+            576.6172037072729,
+        ),
+    },
+    "mujoco 4.1.0 scipy 1.17.1": {
+        "ppc": (
+            [
+                (0.3490658503988659, 0.0),
+                (0.4784112633416238, 306.6862158169073),
+                (-0.11649481004576479, -27.959922461316786),
+                (-0.022443610621079507, -3.704898284897744),
+            ],
+            347.9547426537793,
+        ),
+        "lqr": (
+            [
+                (0.3490658503988659, 576.6172037122141),
+                (-0.011035442804955404, -49.69215042725784),
+                (-0.05588162868328187, -9.13683282931682),
+                (0.008444684781908199, 1.5271902011432772),
+            ],
+            576.6172037122141,
+        ),
+    },
 }
 
 
@@ -291,7 +316,7 @@ def test_with_the_motor_off_a_run_is_what_it_was(controller: str, hook: str) -> 
     assert set(keyed.log) == set(plain.log)  # no motor signals either
     for field in plain.log:
         assert keyed.log[field].tobytes() == plain.log[field].tobytes(), field
-    rows, peak = BEFORE[controller]
+    rows, peak = stored(BEFORE)[controller]
     for k, (theta, tau) in zip((0, 250, 1000, 2999), rows, strict=True):
         assert plain.log["theta"][k] == pytest.approx(theta, rel=1e-12, abs=1e-15)
         assert plain.log["tau"][k] == pytest.approx(tau, rel=1e-12, abs=1e-12)
@@ -348,7 +373,7 @@ def test_in_the_closed_loop_the_logged_torque_is_mujocos_actuator_force(inductan
     law = PPC(sc.controller.ppc)
     law.reset(control_period=sc.control_period)
     compiled = law.compiled()
-    ws = workspace.build(sc, compiled, nbody=m.nbody, chassis=plant.chassis_id, data=d)
+    ws = workspace.build(sc, compiled, nbody=m.nbody, nv=m.nv, chassis=plant.chassis_id, data=d)
     signals = kn.stage_signals(ws, kn.ACTUATION)
     gear = float(m.actuator_gear[0, 0])
     worst, steps = 0.0, 0
@@ -424,6 +449,6 @@ def test_a_motor_run_on_a_model_without_the_motor_is_refused() -> None:
     for plant in (Plant(sc.plant), None):
         data = None if plant is None else plant.data
         with pytest.raises(ValueError, match="the motor is on"):
-            workspace.build(sc, law, nbody=3, chassis=1, data=data)
+            workspace.build(sc, law, nbody=3, nv=3, chassis=1, data=data)
     ok = Plant(sc.plant, motor=sc.motor)
-    workspace.build(sc, law, nbody=3, chassis=1, data=ok.data)
+    workspace.build(sc, law, nbody=3, nv=3, chassis=1, data=ok.data)

@@ -70,7 +70,7 @@ def _stepper(sc: scenario.Scenario):
     m, d = seg.model, seg.data
     pipeline = workspace.pipeline_for(sc, seg)
     ws = workspace.build(
-        sc, compiled, nbody=m.nbody, chassis=seg.chassis_id, pipeline=pipeline, data=d
+        sc, compiled, nbody=m.nbody, nv=m.nv, chassis=seg.chassis_id, pipeline=pipeline, data=d
     )
     return seg, ws, compiled
 

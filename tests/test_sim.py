@@ -75,7 +75,7 @@ def test_envelope_is_checked_between_control_steps():
     run = simulate(sc)
     assert len(run.log["t"]) == sc.steps // 5
     assert summarize(run).first_envelope_exit is None
-    ws = workspace.build(sc, PPC().compiled(), nbody=3, chassis=1)
+    ws = workspace.build(sc, PPC().compiled(), nbody=3, nv=3, chassis=1)
     g = sc.controller.ppc
     k_spike = 502  # not a multiple of the hold of 5
     for k in range(sc.steps + 1):
@@ -233,32 +233,70 @@ def test_a_controller_exception_closes_sinks_with_status_error():
     assert closed == {"rows": 1500, "status": "error"}
 
 
-def test_a_state_that_blows_up_ends_the_run_at_that_step_and_nothing_after_is_logged():
-    """A 1e300 N·m pitch pulse from t = 1 s: MuJoCo finds the acceleration non-finite and
-    resets its data; the run stops at that step, named, and no reset state is logged."""
-    sc = scenario.load(
-        "paper-fig2",
-        ["duration_s=3"],
-    )
-    text = sc.text + (
-        '\n[[disturbance]]\nkind = "pitch_torque"\nstart_s = 1.0\nend_s = 1.1\ntorque_nm = 1e300\n'
-    )
-    import tempfile
-    from pathlib import Path
+FEATHER = [
+    "initial.theta_deg=0",
+    "plant.m=1e-3",
+    "plant.M=1e-3",
+    "plant.l=1e-3",
+    "plant.Ib=1e-6",
+    "plant.Iw=1e-6",
+]
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "paper-fig2.toml"
-        path.write_text(text, encoding="utf-8")
-        for hook in ("loop", "callback"):
-            run = simulate(scenario.load(path, ["duration_s=3"]), hook=hook)
-            assert run.status == "diverged"
-            stop = run.stop_event
-            assert stop is not None and stop.kind == "simulation_unstable", run.events
-            assert 1.0 < stop.t <= 1.002, stop  # the step after the pulse began, not a second later
-            assert run.log["t"][-1] < stop.t  # no row at or after the blow-up
-            for name in STATE_FIELDS:
-                assert np.all(np.isfinite(run.log[name])), name
-            assert not judge(run).passed
+
+@pytest.mark.parametrize(
+    ("torque", "detail"),
+    [
+        # 1e9 rad/s²: past the loop's own bound, below MuJoCo's (it would not reset the data)
+        (1e3, "an acceleration reached 9.99e+08 (bound 1e+08)"),
+        # 1e12 rad/s²: past MuJoCo's mjMAXVAL too, which resets the data inside mj_step
+        (1e6, "MuJoCo reset the state"),
+    ],
+)
+def test_a_state_that_blows_up_ends_the_run_at_that_step_and_nothing_after_is_logged(
+    torque: float, detail: str, tmp_path
+):
+    """A pitch pulse from t = 1 s on a feather of a Segway: the first step of the pulse
+    accelerates the body past any physical value; the run stops at that step, named, and
+    nothing after it is logged, whichever of the two checks sees it first."""
+    sc = scenario.load("paper-fig2", ["duration_s=3", *FEATHER])
+    text = sc.text + (
+        f'\n[[disturbance]]\nkind = "pitch_torque"\nstart_s = 1.0\nend_s = 1.1\n'
+        f"torque_nm = {torque!r}\n"
+    )
+    path = tmp_path / "paper-fig2.toml"
+    path.write_text(text, encoding="utf-8")
+    for hook in ("loop", "callback"):
+        run = simulate(scenario.load(path, ["duration_s=3", *FEATHER]), hook=hook)
+        assert run.status == "diverged"
+        stop = run.stop_event
+        assert stop is not None and stop.kind == "simulation_unstable", run.events
+        assert detail in stop.detail
+        assert 1.0 < stop.t <= 1.002, stop  # the step after the pulse began, not a second later
+        assert run.log["t"][-1] < stop.t  # no row at or after the blow-up
+        for name in STATE_FIELDS:
+            assert np.all(np.isfinite(run.log[name])), name
+        assert not judge(run).passed
+
+
+@pytest.mark.parametrize("value", ["1e300", "-1e7", "1.000001e6"])
+@pytest.mark.parametrize("key", ["torque_nm", "fx_n"])
+def test_a_wrench_past_the_physical_bound_is_refused_at_load(key: str, value: str, tmp_path):
+    """What MuJoCo does with a wrench near mjMAXVAL depends on its release (4.1 drops a
+    1e300 N·m torque without a word): such a scenario never runs."""
+    kind = "pitch_torque" if key == "torque_nm" else "force"
+    path = tmp_path / "big.toml"
+    path.write_text(
+        f'name = "big"\nduration_s = 2.0\n\n[[disturbance]]\nkind = "{kind}"\n'
+        f"start_s = 1.0\nend_s = 1.5\n{key} = {value}\n",
+        encoding="utf-8",
+    )
+    with pytest.raises(scenario.ScenarioError) as err:
+        scenario.load(path)
+    assert str(err.value) == (
+        f"{path}:8: disturbance.0.{key}: must be within ±1e+06 (a physical bound on a wrench), "
+        f"got {float(value)!r}"
+    )
+    scenario.load(path, [f"disturbance.0.{key}=1e6"])  # the bound itself is allowed
 
 
 def test_a_non_finite_torque_is_a_controller_error_with_the_log_finished(tmp_path):

@@ -199,6 +199,7 @@ class Episode:
             sc,
             workspace.external(0),
             nbody=m.nbody,
+            nv=m.nv,
             chassis=plant.chassis_id,
             row_capacity=0,  # no log: the statistics only (a replay writes the MCAP)
             pipeline=self.pipeline,

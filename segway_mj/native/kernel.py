@@ -40,6 +40,7 @@ from segway_mj.controllers.ppc import ppc_step
 from segway_mj.controllers.reference import RADIUS, reference_at
 from segway_mj.native.mjapi import (
     CTRL,
+    QACC_WARMSTART,
     QPOS,
     QVEL,
     TIME,
@@ -124,19 +125,27 @@ M_MAX_DISTANCE, M_PEAK_WHEEL_RATE, M_OVERSHOOT = 85, 86, 87
 M_LAST_K, M_V_LAST_OUT_K = 88, 89  # the last row's step, the last with |v| >= V_BAND (-1)
 M_ABS_TRACK, M_SQ_TRACK, M_LAST_TRACK = 90, 91, 92  # Σ|e|, Σe², |e| of the last row
 TRACKS = 93  # 1: the law follows the reference (CompiledLaw.tracks_reference)
-HEADER = 94
+QACC, NV = 94, 95  # offset and size of a buffer for the last step's qacc (all nv of them)
+HEADER = 96
 
 ROW_FIXED = 8  # a logged row: step k, qpos (3), qvel (3), commanded torque; then OUT, SIG
 
 STOP_FELL, STOP_UNSTABLE, STOP_RESET, STOP_NONFINITE_TORQUE, STOP_TORQUE_DIVERGED = 1, 2, 3, 4, 5
+STOP_ACCELERATION = 6
 
 # The body lies on the floor at ±90°: a run that gets there has fallen.
 FALL_ANGLE = math.pi / 2
 # A thousand times the largest torque any balancing run here needs: past it the law has
 # diverged, and the next steps would blow the state up.
 TORQUE_DIVERGED = 1e6
-# MuJoCo's mjMAXVAL: a state component past it makes mj_step warn and reset the data.
+# MuJoCo's mjMAXVAL: a state or acceleration component past it has blown up. The run is
+# stopped here, at that step, whatever the engine's release then does itself (4.0 warns and
+# resets the data; 4.1 does not always): the verdict must not depend on it.
 MAX_STATE = 1e10
+# rad/s² and m/s²: an acceleration that adds 1e5 rad/s to a wheel in one millisecond. A fall,
+# a kerb or a landing on stiff contact stays orders of magnitude below; a step past it is a
+# numerical blow-up, caught here before MuJoCo's own check (at mjMAXVAL) would reset the data.
+MAX_ACCELERATION = 1e8
 # |v| below it counts as at rest for the speed's settle time (studies.metrics.V_BAND).
 V_BAND = 0.05
 
@@ -348,6 +357,33 @@ def _apply_pushes(m: Any, d: Any, ws: Any, k: int) -> None:
 
 
 @njit(cache=True, nogil=True, inline="always")
+def _blown_up(m: Any, d: Any, ws: Any, k: int, st: Any) -> bool:
+    """Whether the state ``st`` read at step ``k`` shows a blow-up, and if so stop the run.
+
+    Checked: MuJoCo reset the data (its time is back at 0), a state component, or an
+    acceleration of the step that led here (``qacc_warmstart``, every degree of freedom,
+    which ``mj_step`` leaves holding that step's ``qacc``) non-finite or past
+    MAX_ACCELERATION.
+    """
+    if k == 0:
+        return False
+    if st[0] < 0.5 * k * ws[DT]:
+        _stop(ws, STOP_RESET, k, st[0])
+        return True
+    for i in range(1, 7):
+        if not abs(st[i]) < MAX_STATE:
+            _stop(ws, STOP_UNSTABLE, k, st[i])
+            return True
+    qacc = ws[int(ws[QACC]) : int(ws[QACC]) + int(ws[NV])]
+    mj_getState(m, d, qacc.ctypes, QACC_WARMSTART)
+    for i in range(len(qacc)):
+        if not abs(qacc[i]) < MAX_ACCELERATION:
+            _stop(ws, STOP_ACCELERATION, k, qacc[i])
+            return True
+    return False
+
+
+@njit(cache=True, nogil=True, inline="always")
 def begin_step(m: Any, d: Any, ws: Any, refresh: int) -> int:
     """The first half of a physics step: -1 if the run stops here, 1 if the law is due.
 
@@ -360,14 +396,8 @@ def begin_step(m: Any, d: Any, ws: Any, refresh: int) -> int:
     so = int(ws[STATE])
     st = ws[so : so + 7]
     roll = read_state(m, d, ws, st)
-    t = k * ws[DT]
-    if k > 0 and st[0] < 0.5 * t:  # MuJoCo reset the data (time 0): its state blew up
-        _stop(ws, STOP_RESET, k, st[0])
+    if _blown_up(m, d, ws, k, st):
         return -1
-    for i in range(1, 7):
-        if not abs(st[i]) < MAX_STATE:
-            _stop(ws, STOP_UNSTABLE, k, st[i])
-            return -1
     ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]  # a physical state
     theta = st[2]
     observe(ws, k, theta)
@@ -628,13 +658,8 @@ def finish(m_address: int, d_address: int, ws: Any) -> None:
     st = ws[so : so + 7]
     read_state(m, d, ws, st)
     k = int(ws[K])
-    if k > 0 and st[0] < 0.5 * k * ws[DT]:  # reset by MuJoCo in the very last step
-        _stop(ws, STOP_RESET, k, st[0])
+    if _blown_up(m, d, ws, k, st):  # in the very last step
         return
-    for i in range(1, 7):
-        if not abs(st[i]) < MAX_STATE:
-            _stop(ws, STOP_UNSTABLE, k, st[i])
-            return
     observe(ws, k, st[2])
     ws[FINAL_X], ws[FINAL_V], ws[FINAL_THETA] = st[1], st[4], st[2]
 

@@ -7,8 +7,8 @@ with ``llvmlite.binding.load_library_permanently``, and the few functions the lo
 are declared as numba ``ExternalFunction``\ s: they resolve by name when a kernel is
 linked, which keeps kernels cacheable on disk (a ctypes function pointer would not).
 
-- ``mj_getState`` / ``mj_setState`` move time, ``qpos``, ``qvel``, ``ctrl``,
-  ``xfrc_applied`` and ``userdata`` between ``mjData`` and a float64 buffer, selected by
+- ``mj_getState`` / ``mj_setState`` move time, ``qpos``, ``qvel``, ``qacc_warmstart``,
+  ``ctrl``, ``xfrc_applied`` and ``userdata`` between ``mjData`` and a float64 buffer, selected by
   the :data:`TIME` ... :data:`USERDATA` bits of ``mjtState``.
 - ``mj_step`` advances one physics step (it runs ``mjcb_control`` inside, if one is set);
   ``mj_step1`` / ``mj_step2`` are its two halves, split where ``mjcb_control`` is called.
@@ -44,8 +44,11 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-# mjtState bits (checked against mujoco.mjtState in the tests).
-TIME, QPOS, QVEL, CTRL, XFRC_APPLIED, USERDATA = 1, 2, 4, 64, 256, 4096
+# mjtState bits, as this MuJoCo release numbers them (4.0 inserted HISTORY before WARMSTART).
+_S = mujoco.mjtState
+TIME, QPOS, QVEL = int(_S.mjSTATE_TIME), int(_S.mjSTATE_QPOS), int(_S.mjSTATE_QVEL)
+QACC_WARMSTART, CTRL = int(_S.mjSTATE_WARMSTART), int(_S.mjSTATE_CTRL)
+XFRC_APPLIED, USERDATA = int(_S.mjSTATE_XFRC_APPLIED), int(_S.mjSTATE_USERDATA)
 
 
 def library_path() -> Path:

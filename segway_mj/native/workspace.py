@@ -18,6 +18,7 @@ STOP_NAMES = {
     kn.STOP_FELL: "fell",
     kn.STOP_UNSTABLE: "simulation_unstable",
     kn.STOP_RESET: "simulation_unstable",
+    kn.STOP_ACCELERATION: "simulation_unstable",
     kn.STOP_NONFINITE_TORQUE: "torque_not_finite",
     kn.STOP_TORQUE_DIVERGED: "torque_diverged",
 }
@@ -135,6 +136,7 @@ def build(
     law: CompiledLaw,
     *,
     nbody: int,
+    nv: int,
     chassis: int,
     row_capacity: int = 0,
     pipeline: Pipeline | None = None,
@@ -154,6 +156,7 @@ def build(
     sizes = {
         "schedule": 4 * len(schedule),
         "xfrc": 6 * nbody,
+        "qacc": nv,
         "state": 7,
         "s4": 4,
         "mem": n_mem,
@@ -180,6 +183,7 @@ def build(
     for j, (k, (torque, fx, fz)) in enumerate(schedule):
         ws[offsets["schedule"] + 4 * j : offsets["schedule"] + 4 * j + 4] = (k, torque, fx, fz)
     ws[kn.CHASSIS], ws[kn.NBODY], ws[kn.XFRC] = chassis, nbody, offsets["xfrc"]
+    ws[kn.QACC], ws[kn.NV] = offsets["qacc"], nv
     ws[kn.STATE], ws[kn.S4] = offsets["state"], offsets["s4"]
     ws[kn.MEM], ws[kn.N_MEM] = offsets["mem"], n_mem
     ws[offsets["mem"] : offsets["mem"] + n_mem] = law.memory

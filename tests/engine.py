@@ -1,0 +1,27 @@
+"""Values a test stores per engine: the last bits of a trajectory move between MuJoCo
+releases (4.1 against 4.0.1), and an LQR's with SciPy's Riccati solver, so a bit-identity
+check keeps one table per (MuJoCo, SciPy) pair it was recorded on (the lock's, and the lock's
+with MuJoCo at the range's lower bound), and a pair it has no table for skips that check
+(saying so) instead of failing on bits that moved."""
+
+from __future__ import annotations
+
+from importlib import metadata
+from typing import TypeVar
+
+import pytest
+
+T = TypeVar("T")
+
+
+def engine() -> str:
+    """The installed pair, as the tables' keys name it: ``"mujoco 4.1.0 scipy 1.17.1"``."""
+    return f"mujoco {metadata.version('mujoco')} scipy {metadata.version('scipy')}"
+
+
+def stored(table: dict[str, T]) -> T:
+    """``table``'s entry for the installed engine (skips the test without one)."""
+    here = engine()
+    if here not in table:
+        pytest.skip(f"no values recorded on {here} (recorded: {'; '.join(table)})")
+    return table[here]
