@@ -4,14 +4,6 @@ from segway_mj import _cache
 
 _cache.refresh()  # before any compiled function is loaded from numba's cache
 
-from segway_mj.controllers import (  # noqa: E402
-    LQR,
-    PPC,
-    CompiledLaw,
-    Controller,
-    LQRWeights,
-    PPCGains,
-)
 from segway_mj.dynamics import PlantParams  # noqa: E402
 
 __version__ = "0.1.0"
@@ -32,7 +24,16 @@ _API = ("Run", "load", "run")
 __all__ += ["api", *_API]
 
 
+# The controllers, loaded on first use too (their compiled code is not needed to read a
+# scenario or to answer --help).
+_CONTROLLERS = ("LQR", "PPC", "CompiledLaw", "Controller", "LQRWeights", "PPCGains")
+
+
 def __getattr__(name: str) -> object:
+    if name in _CONTROLLERS:
+        from segway_mj import controllers
+
+        return getattr(controllers, name)
     if name == "api" or name in _API:
         import importlib
 

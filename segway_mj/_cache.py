@@ -13,6 +13,8 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent
 STAMP = PACKAGE / "__pycache__" / "numba-sources.sha256"
+# Written once a run has compiled the laws against the sources STAMP names (its digest).
+COMPILED = PACKAGE / "__pycache__" / "numba-compiled.sha256"
 
 
 def sources_digest(root: Path = PACKAGE) -> str:
@@ -46,3 +48,19 @@ def refresh(root: Path = PACKAGE, stamp: Path = STAMP) -> bool:
         tmp.write_text(digest, encoding="ascii")
         tmp.replace(stamp)
     return True
+
+
+def compiled(stamp: Path = STAMP, marker: Path = COMPILED) -> bool:
+    """Whether the laws were compiled since the sources (or MuJoCo, or numba) last changed."""
+    try:
+        return marker.read_text(encoding="ascii") == stamp.read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def mark_compiled(stamp: Path = STAMP, marker: Path = COMPILED) -> None:
+    """Record that the laws are compiled (silent where the package cannot be written)."""
+    with contextlib.suppress(OSError, UnicodeDecodeError):
+        tmp = marker.with_name(marker.name + ".partial")
+        tmp.write_text(stamp.read_text(encoding="ascii"), encoding="ascii")
+        tmp.replace(marker)

@@ -8,7 +8,6 @@ import math
 import mmap
 import multiprocessing as mp
 import os
-import platform
 import signal
 import socket
 import struct
@@ -16,19 +15,20 @@ import threading
 import warnings
 from collections.abc import Sequence
 from functools import cache
-from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
+from segway_mj.errors import LogError
 from segway_mj.native import workspace
 from segway_mj.outputs import atomic_output, check_output, not_a_file
 from segway_mj.plant import Part
 from segway_mj.scenario import Scenario
 from segway_mj.signals import STOP_SIGNALS, held
 from segway_mj.sim import STATE_FIELDS, STATE_UNITS, Event
+from segway_mj.versions import versions
 
 if TYPE_CHECKING:
     from segway_mj.world.draw import Drawing
@@ -130,22 +130,6 @@ def encode_rows(
     raw = rows.tobytes()
     size = rows.dtype.itemsize
     return [raw[i : i + size] for i in range(0, n * size, size)]
-
-
-@cache
-def _versions() -> tuple[tuple[str, str], ...]:
-    out = [("python", platform.python_version())]
-    for dist in ("segway-mj", "mujoco", "numpy", "scipy", "foxglove-sdk", "mcap", "protobuf"):
-        try:
-            out.append((dist, importlib_metadata.version(dist)))
-        except importlib_metadata.PackageNotFoundError:
-            out.append((dist, "not installed"))
-    return tuple(out)
-
-
-def versions() -> dict[str, str]:
-    """Versions of Python and of the packages a run depends on."""
-    return dict(_versions())
 
 
 def _json(value: Any) -> str:
@@ -1117,10 +1101,6 @@ def read_signals(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, str
         return {}, {}
     units = json.loads(channel.metadata["units"])
     return decode_rows(payloads, tuple(units), SIGNALS_TYPE), units
-
-
-class LogError(ValueError):
-    """An MCAP file that cannot be read as a segway-mj log."""
 
 
 def _open_input(path: str | Path) -> IO[bytes]:

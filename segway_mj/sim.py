@@ -14,6 +14,7 @@ from segway_mj.controllers.base import accepts_reference
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.controllers.ppc import rho
 from segway_mj.controllers.reference import wheel_reference
+from segway_mj.errors import ControllerError
 from segway_mj.evaluate import judge, summarize
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
@@ -89,12 +90,6 @@ class Sink(Protocol):
     def write(self, block: dict[str, np.ndarray]) -> None: ...
 
     def close(self, status: str, events: Sequence[Event]) -> None: ...
-
-
-class ControllerError(RuntimeError):
-    """A controller that raised or returned something that is not a finite torque."""
-
-    log: object = None  # where the run's log was kept, when the caller knows
 
 
 def make_controller(scenario: Scenario, plant: Plant | None = None) -> tuple[Controller, str]:

@@ -12,10 +12,21 @@ from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from numba import types
 
-_A = types.float64[:]
-LAW_SIGNATURE = types.float64(types.float64, _A, _A, _A, _A)
+
+def __getattr__(name: str) -> Any:
+    """``LAW_SIGNATURE``, made on first use (numba is imported by what compiles a law, not
+    by reading a controller's name)."""
+    if name == "LAW_SIGNATURE":
+        from numba import types
+
+        array = types.float64[:]
+        signature = types.float64(types.float64, array, array, array, array)
+        globals()["LAW_SIGNATURE"] = signature
+        return signature
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 """The type of every compiled law: ``step(t, s, mem, p, out) -> tau`` (see CompiledLaw)."""
 
 

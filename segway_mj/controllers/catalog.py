@@ -1,5 +1,8 @@
 """The built-in laws by name: each one's scenario table, whether it needs a plant model to be
-designed and whether it runs compiled, and how it is built."""
+designed and whether it runs compiled, and how it is built.
+
+Only the tables are imported here; a law's module (its compiled code, its solver) is imported
+when the law is built."""
 
 from __future__ import annotations
 
@@ -9,15 +12,17 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from segway_mj.controllers.hinf import HInf, HInfWeights
-from segway_mj.controllers.lqi import LQI, LQIWeights
-from segway_mj.controllers.lqr import LQR, LQRWeights
-from segway_mj.controllers.mpc import MPC, MPCSettings
-from segway_mj.controllers.mrac import MRAC, MRACGains
-from segway_mj.controllers.pid import PID, PIDGains
-from segway_mj.controllers.ppc import PPC, PPCGains
-from segway_mj.controllers.ppc_outer import OuterGains, PPCOuter
-from segway_mj.controllers.smc import SMC, SMCGains
+from segway_mj.controllers.tables import (
+    HInfWeights,
+    LQIWeights,
+    LQRWeights,
+    MPCSettings,
+    MRACGains,
+    OuterGains,
+    PIDGains,
+    PPCGains,
+    SMCGains,
+)
 from segway_mj.dynamics import PlantParams
 
 
@@ -102,25 +107,53 @@ _TUNE: dict[str, tuple[Range, ...]] = {
 }
 
 
-def _ppc(gains: PPCGains, design: Design) -> PPC:
+def _ppc(gains: PPCGains, design: Design) -> Any:
+    from segway_mj.controllers.ppc import PPC
+
     return PPC(gains)
 
 
-def _lqr(weights: LQRWeights, design: Design) -> LQR:
+def _lqr(weights: LQRWeights, design: Design) -> Any:
+    from segway_mj.controllers.lqr import LQR
+
     return LQR.design(*design.linearization(), weights)
 
 
-def _lqi(weights: LQIWeights, design: Design) -> LQI:
+def _pid(gains: PIDGains, design: Design) -> Any:
+    from segway_mj.controllers.pid import PID
+
+    return PID(gains)
+
+
+def _smc(gains: SMCGains, design: Design) -> Any:
+    from segway_mj.controllers.smc import SMC
+
+    return SMC(gains, design.params)
+
+
+def _lqi(weights: LQIWeights, design: Design) -> Any:
+    from segway_mj.controllers.lqi import LQI
+
     A, B = design.linearization()
     return LQI.design(A, B, design.control_period, weights)
 
 
-def _hinf(weights: HInfWeights, design: Design) -> HInf:
+def _hinf(weights: HInfWeights, design: Design) -> Any:
+    from segway_mj.controllers.hinf import HInf
+
     A, B = design.linearization()
     return HInf.design(A, B, design.disturbance_input(), weights)
 
 
-def _mpc(settings: MPCSettings, design: Design) -> MPC:
+def _mrac(gains: MRACGains, design: Design) -> Any:
+    from segway_mj.controllers.mrac import MRAC
+
+    return MRAC(gains, design.params)
+
+
+def _mpc(settings: MPCSettings, design: Design) -> Any:
+    from segway_mj.controllers.mpc import MPC
+
     return MPC(*design.linearization(), settings)
 
 
@@ -129,11 +162,11 @@ LAWS: dict[str, Law] = {
     for law in (
         Law("ppc", "PPC–Nussbaum (the paper's)", PPCGains, _ppc, False, True),
         Law("lqr", "LQR", LQRWeights, _lqr, True, True),
-        Law("pid", "PID cascade", PIDGains, lambda g, d: PID(g), False, True),
-        Law("smc", "sliding mode", SMCGains, lambda g, d: SMC(g, d.params), True, True),
+        Law("pid", "PID cascade", PIDGains, _pid, False, True),
+        Law("smc", "sliding mode", SMCGains, _smc, True, True),
         Law("lqi", "LQR + integral", LQIWeights, _lqi, True, True),
         Law("hinf", "H∞ state feedback", HInfWeights, _hinf, True, True),
-        Law("mrac", "MRAC", MRACGains, lambda g, d: MRAC(g, d.params), True, True),
+        Law("mrac", "MRAC", MRACGains, _mrac, True, True),
         Law("mpc", "linear MPC (OSQP)", MPCSettings, _mpc, True, False),
         Law("ppc_outer", "PPC + outer loop", OuterGains, lambda g, d: None, False, True),
     )
@@ -146,5 +179,7 @@ tables (``[controller.ppc]`` and ``[controller.ppc_outer]``): see :func:`build`.
 def build(name: str, gains: Any, design: Design, ppc: PPCGains | None = None) -> Any:
     """The controller ``name`` with ``gains`` (its table's dataclass) on ``design``."""
     if name == "ppc_outer":
+        from segway_mj.controllers.ppc_outer import PPCOuter
+
         return PPCOuter(ppc or PPCGains(), gains)
     return LAWS[name].build(gains, design)

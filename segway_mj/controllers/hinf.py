@@ -15,26 +15,12 @@ without bound, at γ → ∞ the design is the LQR.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from segway_mj.controllers.design import hinf_gain
-from segway_mj.controllers.law import LawController, check_gains
-from segway_mj.controllers.lqr import LQR_RANGES, LQRWeights, lqr_step
-
-HINF_RANGES = {**LQR_RANGES, "gamma_factor": (1.0 + 1e-6, 1e6)}
-
-
-@dataclass(frozen=True)
-class HInfWeights(LQRWeights):
-    """The LQR's weights and ``gamma_factor``: the design's γ over the smallest achievable."""
-
-    gamma_factor: float = 2.0
-
-    def __post_init__(self) -> None:
-        check_gains(self, HINF_RANGES)
-        super().__post_init__()
+from segway_mj.controllers.law import LawController
+from segway_mj.controllers.lqr import lqr_step
+from segway_mj.controllers.tables import HINF_RANGES, HInfWeights  # noqa: F401
 
 
 class HInf(LawController):

@@ -3,27 +3,12 @@ the law's parameters and memory per run, and the same source run by CPython or c
 
 from __future__ import annotations
 
-import math
-from dataclasses import fields
 from typing import Any
 
 import numpy as np
 
 from segway_mj.controllers.base import CompiledLaw
-from segway_mj.errors import ParameterError
-
-
-def check_gains(gains: Any, ranges: dict[str, tuple[float, float]]) -> None:
-    """Raise :class:`ParameterError` unless every field of the dataclass ``gains`` is a
-    finite number inside its range in ``ranges`` (fields not listed: any finite number)."""
-    for f in fields(gains):
-        v = getattr(gains, f.name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ParameterError(f.name, f"must be a finite number, got {v!r}")
-        if f.name in ranges:
-            low, high = ranges[f.name]
-            if not low <= v <= high:
-                raise ParameterError(f.name, f"must be in [{low:g}, {high:g}], got {v!r}")
+from segway_mj.controllers.tables import check_gains  # noqa: F401 (the laws' modules import it here)
 
 
 class LawController:

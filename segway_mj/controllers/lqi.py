@@ -10,30 +10,14 @@ linearization of the design plant over one control period.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
 
 from segway_mj.controllers.design import lqi_gain
-from segway_mj.controllers.law import LawController, check_gains
-from segway_mj.controllers.lqr import LQR_RANGES, LQRWeights
-
-LQI_RANGES = {**LQR_RANGES, "q_int": (0.0, 1e8)}
-
-
-@dataclass(frozen=True)
-class LQIWeights(LQRWeights):
-    """The LQR's weights (:class:`~segway_mj.controllers.lqr.LQRWeights`, Bryson's rule)
-    and ``q_int``, on ξ² (1/(rad² s²)): Bryson's rule for 4 rad·s of integrated wheel angle
-    (about 1 m·s)."""
-
-    q_int: float = 1.0 / 16.0
-
-    def __post_init__(self) -> None:
-        check_gains(self, LQI_RANGES)
-        super().__post_init__()
+from segway_mj.controllers.law import LawController
+from segway_mj.controllers.tables import LQI_RANGES, LQIWeights  # noqa: F401
 
 
 @njit(cache=True, nogil=True)

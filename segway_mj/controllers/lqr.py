@@ -9,70 +9,21 @@ and $P$ the solution of the discrete algebraic Riccati equation.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numba import njit
 
 from segway_mj.controllers.base import CompiledLaw
-from segway_mj.errors import ParameterError
-
-# Weights the Riccati solver handles on every plant of the validated ranges' bulk; their
-# ratio is what shapes the design, so nine decades of R and eight of Q are plenty.
-LQR_RANGES: dict[str, tuple[float, float]] = {
-    "q_theta": (0.0, 1e8),
-    "q_theta_dot": (0.0, 1e8),
-    "q_wheel": (0.0, 1e8),
-    "q_wheel_rate": (0.0, 1e8),
-    "r": (1e-12, 1e6),
-}
-
-
-@dataclass(frozen=True)
-class LQRWeights:
-    r"""Weights of the LQR cost (the paper's ref. [22] gives none; these are the project's).
-
-    Bryson's rule for 0.1 rad of tilt, 1 rad/s of tilt rate, 4 rad of wheel angle (~1 m),
-    4 rad/s of wheel rate (~1 m/s) and 100 N·m of torque.
-
-    q_theta : weight on θ², 1/rad².             q_theta_dot : on θ'², s²/rad².
-    q_wheel : on θw², 1/rad².                   q_wheel_rate : on θw'², s²/rad².
-    r : on τ², 1/(N·m)².
-
-    The other quadratic-cost designs (LQI, H∞, MPC) extend it with their own keys.
-    """
-
-    q_theta: float = 100.0
-    q_theta_dot: float = 1.0
-    q_wheel: float = 1.0 / 16.0
-    q_wheel_rate: float = 1.0 / 16.0
-    r: float = 1e-4
-
-    def __post_init__(self) -> None:
-        for f in fields(LQRWeights):  # a design that extends these checks its own keys
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ParameterError(f.name, f"must be a finite number >= 0, got {v!r}")
-            if v < 0:
-                raise ParameterError(f.name, f"must be a finite number >= 0, got {v!r}")
-            if f.name == "r" and not v > 0:
-                raise ParameterError("r", f"must be > 0, got {v!r}")
-            low, high = LQR_RANGES[f.name]
-            if not low <= v <= high:
-                raise ParameterError(f.name, f"must be in [{low:g}, {high:g}], got {v!r}")
-
-    @property
-    def Q(self) -> np.ndarray:
-        return np.diag([self.q_theta, self.q_theta_dot, self.q_wheel, self.q_wheel_rate])
+from segway_mj.controllers.tables import LQR_RANGES, LQRWeights  # noqa: F401
 
 
 def dlqr(
     A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Discrete LQR gain ``K`` (shape (m, n)) and Riccati solution ``P`` (n, n)."""
+    import scipy.linalg  # here: a run of another law does not pay for importing SciPy
+
     P = scipy.linalg.solve_discrete_are(A, B, Q, R)
     K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
     return K, P

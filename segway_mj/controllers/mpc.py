@@ -25,39 +25,13 @@ scenarios' bound).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse
 
-from segway_mj.controllers.law import check_gains
-from segway_mj.controllers.lqr import LQR_RANGES, LQRWeights
-
-MPC_RANGES = {
-    **LQR_RANGES,
-    "horizon": (1, 200),
-    "step_periods": (1, 1000),
-    "tau_max": (1e-3, 1e5),
-}
-
-
-@dataclass(frozen=True)
-class MPCSettings(LQRWeights):
-    """The LQR's weights; ``horizon`` N prediction steps of ``step_periods`` control periods;
-    ``tau_max`` N·m, the torque limit the QP enforces."""
-
-    horizon: int = 20
-    step_periods: int = 25
-    tau_max: float = 400.0
-
-    def __post_init__(self) -> None:
-        check_gains(self, MPC_RANGES)
-        for name in ("horizon", "step_periods"):
-            if getattr(self, name) != int(getattr(self, name)):
-                raise ValueError(f"{name} must be a whole number, got {getattr(self, name)!r}")
-        super().__post_init__()
+from segway_mj.controllers.tables import MPC_RANGES, MPCSettings  # noqa: F401
 
 
 def prediction_model(A: np.ndarray, B: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -28,29 +28,14 @@ paper's lighter rider and the tilt settles sooner than the LQR's (1.60 s vs 1.71
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.linalg
 from numba import njit
 
-from segway_mj.controllers.law import LawController, check_gains
+from segway_mj.controllers.law import LawController
 from segway_mj.controllers.lqr import LQRWeights
+from segway_mj.controllers.tables import MRAC_RANGES, MRACGains  # noqa: F401
 from segway_mj.dynamics import PlantParams, linearized_upright
-
-MRAC_RANGES = {"gamma": (0.0, 1e9), "sigma": (0.0, 1e3)}
-
-
-@dataclass(frozen=True)
-class MRACGains:
-    """gamma: the adaptation rate Γ; sigma: the σ-modification rate, 1/s."""
-
-    gamma: float = 1e4
-    sigma: float = 0.1
-
-    def __post_init__(self) -> None:
-        check_gains(self, MRAC_RANGES)
-
 
 # Parameter layout: K0 (4), Φ = e^{A_m h} (16), PB (4), Γ, σ, h
 _K0, _PHI, _PB, _GAMMA, _SIGMA, _H = 0, 4, 20, 24, 25, 26

@@ -24,37 +24,12 @@ Default gains: pole placement on Eq. 1 linearized at upright, nominal plant
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from segway_mj.controllers.law import LawController, check_gains
-
-PID_RANGES = {
-    "kp": (0.0, 1e5),
-    "ki": (0.0, 1e5),
-    "kd": (0.0, 1e4),
-    "kv": (0.0, 10.0),
-    "kx": (0.0, 10.0),
-    "theta_ref_max_deg": (0.0, 45.0),
-}
-
-
-@dataclass(frozen=True)
-class PIDGains:
-    """kp N·m/rad, ki N·m/(rad·s), kd N·m·s/rad: the tilt loop; kv rad·s/rad, kx rad/rad:
-    tilt reference per unit of wheel speed and wheel angle; theta_ref_max_deg: its limit."""
-
-    kp: float = 722.0
-    ki: float = 0.0
-    kd: float = 214.0
-    kv: float = 0.0386
-    kx: float = 0.0263
-    theta_ref_max_deg: float = 10.0
-
-    def __post_init__(self) -> None:
-        check_gains(self, PID_RANGES)
+from segway_mj.controllers.law import LawController
+from segway_mj.controllers.tables import PID_RANGES, PIDGains  # noqa: F401
 
 
 @njit(cache=True, nogil=True)

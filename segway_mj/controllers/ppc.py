@@ -29,65 +29,17 @@ survives; beyond a few hundred, $\cosh$ would overflow a double and the torque b
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from typing import Any, NamedTuple
 
 import numpy as np
 from numba import njit
 
 from segway_mj.controllers.base import CompiledLaw
-from segway_mj.errors import ParameterError
+from segway_mj.controllers.tables import _GAIN_ORDER, PPCGains  # noqa: F401
 
 Z_MAX = 1.0 - 1e-9
 ZETA_MAX = 100.0
-
-
-@dataclass(frozen=True)
-class PPCGains:
-    """Gains and envelope of the PPC–Nussbaum law; defaults are the paper's (Section 4).
-
-    rho1_0, rho1_inf : ρ1(0), ρ1(∞), rad.      l1 : decay rate of ρ1, 1/s.
-    rho2_0, rho2_inf : ρ2(0), ρ2(∞), rad/s.    l2 : decay rate of ρ2, 1/s.
-    k1, k2, k_mu, gamma1, gamma2 : the gains of Eqs. 5, 6, 11 and 16.
-    zeta0, mu0 : initial ζ and μ (not given in the paper; 0 by default).
-    """
-
-    rho1_0: float = 10.0
-    rho1_inf: float = 2.5
-    l1: float = 1.0
-    rho2_0: float = 10.0
-    rho2_inf: float = 2.5
-    l2: float = 1.0
-    k1: float = 10.0
-    k2: float = 500.0
-    k_mu: float = 15.0
-    gamma1: float = 35.0
-    gamma2: float = 1.0
-    zeta0: float = 0.0
-    mu0: float = 0.0
-
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ParameterError(f.name, f"must be a finite number, got {v!r}")
-        for name in ("rho1_0", "rho1_inf", "rho2_0", "rho2_inf"):
-            if getattr(self, name) <= 0:
-                raise ParameterError(name, f"must be > 0, got {getattr(self, name)!r}")
-        for i in ("1", "2"):
-            r0, rinf = getattr(self, f"rho{i}_0"), getattr(self, f"rho{i}_inf")
-            if rinf > r0:
-                raise ParameterError(
-                    f"rho{i}_inf",
-                    f"must be <= rho{i}_0 = {r0!r} (the envelope shrinks), got {rinf!r}",
-                )
-        for name in ("l1", "l2", "k1", "k2", "k_mu", "gamma1", "gamma2"):
-            if getattr(self, name) < 0:
-                raise ParameterError(name, f"must be >= 0, got {getattr(self, name)!r}")
-
-    def as_tuple(self) -> tuple[float, ...]:
-        """The gains in the order :func:`ppc_step` reads them (ζ(0), μ(0) excluded)."""
-        return tuple(float(getattr(self, name)) for name in _GAIN_ORDER)
 
 
 def rho(rho_0: Any, rho_inf: Any, l: Any, t: Any, exp: Any = np.exp) -> Any:
@@ -113,20 +65,6 @@ class Signals(NamedTuple):
     mu_dot: Any
     zeta_dot: Any
 
-
-_GAIN_ORDER = (
-    "rho1_0",
-    "rho1_inf",
-    "l1",
-    "rho2_0",
-    "rho2_inf",
-    "l2",
-    "k1",
-    "k2",
-    "k_mu",
-    "gamma1",
-    "gamma2",
-)
 
 # The law's memory: μ, ζ, then when and how far |z1| and |z2| first reached 1 (NaN: never).
 MU, ZETA, Z1_LEFT_T, Z1_LEFT, Z2_LEFT_T, Z2_LEFT = range(6)

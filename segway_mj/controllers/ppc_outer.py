@@ -28,38 +28,17 @@ the scenario's bounds (measured: 0.09 m, 3.45 s, 352 N·m; the paper's law: 5.59
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from segway_mj.controllers.base import CompiledLaw
-from segway_mj.controllers.law import LawController, check_gains
+from segway_mj.controllers.law import LawController
 from segway_mj.controllers.ppc import MEMORY_SIZE, PPC, PPCGains, Signals, ppc_events, ppc_step
-
-OUTER_RANGES = {
-    "kx": (0.0, 10.0),
-    "kv": (0.0, 10.0),
-    "filter_s": (1e-3, 100.0),
-    "theta_ref_max_deg": (0.0, 45.0),
-}
+from segway_mj.controllers.tables import OUTER_RANGES, OuterGains  # noqa: F401
 
 N_PPC_PAR = 12  # the PPC's gains and the control period
 N_SIGNALS = len(Signals._fields)
-
-
-@dataclass(frozen=True)
-class OuterGains:
-    """kx rad/rad, kv rad·s/rad: tilt reference per unit of wheel angle and speed;
-    filter_s: the reference filter's time constant, s; theta_ref_max_deg: its limit."""
-
-    kx: float = 0.005
-    kv: float = 0.02
-    filter_s: float = 0.5
-    theta_ref_max_deg: float = 5.0
-
-    def __post_init__(self) -> None:
-        check_gains(self, OUTER_RANGES)
 
 
 @njit(cache=True, nogil=True)

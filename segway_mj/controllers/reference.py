@@ -16,42 +16,18 @@ The laws see it in wheel coordinates, $(\theta_{w,r}, \dot\theta_{w,r}) = (x_r, 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numba import njit
 
-KINDS = ("position", "speed")
-PROFILES = ("step", "ramp", "min_jerk")
+from segway_mj.controllers.tables import KINDS, MAX_SEGMENTS, PROFILES, Reference, Segment  # noqa: F401
+
 STEP, RAMP, MIN_JERK = 1, 2, 3
-MAX_SEGMENTS = 16
 SIGNALS = ("x_ref", "v_ref")
 UNITS = ("m", "m/s")
 # The region: kind (1 position, 2 speed), wheel radius, segment count, then per segment
 # (profile, a, t0, t1) with a the value or rate and t1 the end time.
 KIND, RADIUS, N_SEGMENTS, SEGMENTS = 0, 1, 2, 3
 SEGMENT_WIDTH = 4
-
-
-@dataclass(frozen=True)
-class Segment:
-    """One profile of a reference: ``profile`` one of :data:`PROFILES`; ``value`` m or m/s
-    (``step``, ``min_jerk``), ``rate`` m/s or m/s² (``ramp``); ``start`` s (a step's time);
-    ``end`` s (a ramp's end, a min-jerk move's start plus its duration)."""
-
-    profile: str
-    value: float = 0.0
-    rate: float = 0.0
-    start: float = 0.0
-    end: float = 0.0
-
-
-@dataclass(frozen=True)
-class Reference:
-    """The ``[reference]`` table: ``kind`` (:data:`KINDS`) and its profiles, summed."""
-
-    kind: str
-    segments: tuple[Segment, ...]
 
 
 def region(ref: Reference, wheel_radius: float) -> np.ndarray:

@@ -33,36 +33,13 @@ rider (m = 40 kg, l = 0.75 m: $|f - \hat f| < 1.2$ rad/s² for |θ| ≤ 20°,
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from segway_mj.controllers.law import LawController, check_gains
+from segway_mj.controllers.law import LawController
+from segway_mj.controllers.tables import SMC_RANGES, SMCGains  # noqa: F401
 from segway_mj.dynamics import PlantParams
-
-SMC_RANGES = {
-    "lam": (0.0, 100.0),
-    "c_x": (-10.0, 10.0),
-    "c_v": (-10.0, 10.0),
-    "k": (0.0, 1e4),
-    "phi": (1e-6, 100.0),
-}
-
-
-@dataclass(frozen=True)
-class SMCGains:
-    """lam 1/s, c_x 1/s, c_v (dimensionless): the sliding surface; k rad/s²: switching
-    gain; phi rad/s: the boundary layer's half-width."""
-
-    lam: float = 2.48
-    c_x: float = 0.0793
-    c_v: float = 0.147
-    k: float = 2.0
-    phi: float = 0.2
-
-    def __post_init__(self) -> None:
-        check_gains(self, SMC_RANGES)
 
 
 @njit(cache=True, nogil=True)
