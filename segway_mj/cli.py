@@ -17,11 +17,10 @@ from segway_mj import scenario as scenario_mod
 from segway_mj import signals
 from segway_mj.controllers.base import ControllerLoadError
 from segway_mj.controllers.catalog import LAWS
-from segway_mj.errors import RerunUnavailable
-from segway_mj.mcap_log import LogError
+from segway_mj.errors import ControllerError, LogError, RerunUnavailable
 from segway_mj.outputs import atomic_output
 from segway_mj.scenario import Scenario, ScenarioError
-from segway_mj.sim import ControllerError
+from segway_mj.versions import describe
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -42,11 +41,24 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"segway-mj: error: {line}\n")
 
 
+class _Version(argparse.Action):
+    """``--version``: this project's and the engine's versions, on one line (argparse's own
+    action would wrap it to the terminal's width)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *_: Any) -> None:
+        print(describe())
+        parser.exit(EXIT_OK)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     ap = _Parser(
         prog="segway-mj",
         description="MuJoCo testbed for Segway balancing controllers (Kim & Park 2016).",
     )
+    ap.add_argument("--version", action=_Version, help="print the versions and exit")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sub.add_parser("list", help="list the scenarios: name, tags, description")
@@ -289,8 +301,28 @@ def _build_parser() -> argparse.ArgumentParser:
     check.add_argument(
         "scenarios", nargs="*", metavar="NAME|FILE.toml", help="default: every scenario tagged 'ci'"
     )
+    check.add_argument(
+        "--ensemble",
+        type=_ensemble_size,
+        metavar="N",
+        help="run N seeded copies of each scenario (initial tilt + k·1e-9 rad, the height "
+        "field's seed + k) and print the share that passes; the verdict holds if the share "
+        "reaches [expect] min_pass_share (default: the scenario's [expect] ensemble)",
+    )
     scenario_options(check)
     return ap
+
+
+def _ensemble_size(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 1 <= n <= scenario_mod.MAX_ENSEMBLE:
+        raise argparse.ArgumentTypeError(
+            f"must be between 1 and {scenario_mod.MAX_ENSEMBLE}, got {n}"
+        )
+    return n
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -483,14 +515,16 @@ def _load(ref: str, args: argparse.Namespace) -> Scenario:
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.no_log and args.mcap is not None:
+        raise ScenarioError("--mcap", str(args.mcap), "conflicts with --no-log (give one)")
+    sc = _load(args.scenario, args)
+    # The loop's modules (and their compiled code) only once the input is known to be good.
+    compiled = _compile_notice()
     from segway_mj.evaluate import judge, summarize
     from segway_mj.mcap_log import McapSink
     from segway_mj.plant import Plant
     from segway_mj.sim import make_controller, simulate
 
-    if args.no_log and args.mcap is not None:
-        raise ScenarioError("--mcap", str(args.mcap), "conflicts with --no-log (give one)")
-    sc = _load(args.scenario, args)
     # Build the controller before any file is opened, so a bad one leaves nothing behind.
     plant = Plant(sc.plant, timestep=sc.timestep)
     controller, cname = make_controller(sc, plant)
@@ -515,6 +549,7 @@ def _run(args: argparse.Namespace) -> int:
             block=0.05 if args.realtime else 1.0,
             keep_log=False,  # the sinks have every row: memory stays bounded however long
         )
+        compiled()
     except ControllerError as exc:
         exc.log = path
         raise
@@ -892,11 +927,43 @@ def _slug(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
-def _check(args: argparse.Namespace) -> int:
-    from segway_mj.evaluate import judge, summarize
-    from segway_mj.plant import Plant
-    from segway_mj.sim import make_controller, simulate
+def _compile_notice() -> Any:
+    """Before the first run after an install or an upgrade: says on stderr that the laws are
+    being compiled for this machine (numba caches them on disk). Returns the function to call
+    once they are (it says how long it took)."""
+    from segway_mj import _cache
 
+    if _cache.compiled():
+        return lambda: None
+    import time
+
+    print(
+        "segway-mj: compiling the laws for this machine (once after an install or an "
+        "upgrade: about a minute)...",
+        file=sys.stderr,
+        flush=True,
+    )
+    start = time.monotonic()
+
+    def done() -> None:
+        _cache.mark_compiled()
+        print(f"segway-mj: compiled in {time.monotonic() - start:.0f} s", file=sys.stderr)
+
+    return done
+
+
+@dataclasses.dataclass(frozen=True)
+class _Judged:
+    """One run's summary and verdict (truthy when it passed: an ensemble's copy)."""
+
+    summary: Any
+    verdict: Any
+
+    def __bool__(self) -> bool:
+        return bool(self.verdict.passed)
+
+
+def _check(args: argparse.Namespace) -> int:
     if args.scenarios:
         scenarios = [_load(ref, args) for ref in args.scenarios]
     else:
@@ -904,6 +971,12 @@ def _check(args: argparse.Namespace) -> int:
         if not refs:
             raise ScenarioError(str(scenario_mod.SCENARIO_DIR), "tags", "no scenario tagged 'ci'")
         scenarios = [_load(ref, args) for ref in refs]
+    compiled = _compile_notice()
+    from segway_mj.ensemble import judge_ensemble
+    from segway_mj.evaluate import judge, summarize
+    from segway_mj.plant import Plant
+    from segway_mj.sim import make_controller, simulate
+
     # Every controller is built before anything is printed: bad input fails cleanly.
     plants = [Plant(sc.plant, timestep=sc.timestep) for sc in scenarios]
     controllers = [make_controller(sc, plant) for sc, plant in zip(scenarios, plants, strict=True)]
@@ -915,23 +988,37 @@ def _check(args: argparse.Namespace) -> int:
     )
     failed = errors = 0
     for sc, plant, (controller, cname) in zip(scenarios, plants, controllers, strict=True):
-        try:
+        n = args.ensemble or sc.expect.ensemble
+
+        def one(
+            copy: Scenario, sc: Scenario = sc, plant: Any = plant, controller: Any = controller
+        ) -> Any:
+            if copy is not sc:  # a fresh controller (its memory) for every other copy
+                plant = Plant(copy.plant, timestep=copy.timestep)
+                controller, _ = make_controller(copy, plant)
             run = simulate(
-                sc, plant=plant, controller=controller, hook=args.hook, internals=False,
+                copy, plant=plant, controller=controller, hook=args.hook, internals=False,
                 keep_log=False,
             )  # fmt: skip
+            s = summarize(run)
+            return _Judged(s, judge(run, s))
+
+        try:
+            ensemble, judged = judge_ensemble(sc, n, one)
+            compiled()
         except ControllerError as exc:  # this row is the controller's error; the rest run
             errors += 1
             print(f"{sc.name:{width}s}  {cname:{cw}s}  {'ERROR':7s}  controller: {exc}")
             continue
-        s = summarize(run)
-        v = judge(run, s)
-        failed += not v.passed
+        s, v = judged[0].summary, judged[0].verdict
+        holds = ensemble.holds if n > 1 else v.passed
+        failed += not holds
+        reasons = [*([ensemble.describe()] if n > 1 else []), *v.failures]
         settle = "never" if math.isinf(s.settle_time) else f"{s.settle_time:.3f}"
         print(
             f"{sc.name:{width}s}  {cname:{cw}s}  "
-            f"{'pass' if v.passed else 'FAIL':7s}  {s.max_theta_over_rho1:12.4f}  "
-            f"{settle:>8s}  {s.peak_abs_tau:9.1f}  {'; '.join(v.failures)}"
+            f"{'pass' if holds else 'FAIL':7s}  {s.max_theta_over_rho1:12.4f}  "
+            f"{settle:>8s}  {s.peak_abs_tau:9.1f}  {'; '.join(reasons)}"
         )
     passed = len(scenarios) - failed - errors
     print(f"{passed} passed, {failed} failed" + (f", {errors} controller errors" if errors else ""))

@@ -11,14 +11,14 @@ from pathlib import Path
 from typing import Any
 
 from segway_mj.controllers.catalog import LAWS
-from segway_mj.controllers.lqr import LQRWeights
-from segway_mj.controllers.ppc import PPCGains
-from segway_mj.controllers.reference import (
+from segway_mj.controllers.tables import (
     KINDS as REFERENCE_KINDS,
 )
-from segway_mj.controllers.reference import (
+from segway_mj.controllers.tables import (
     MAX_SEGMENTS,
     PROFILES,
+    LQRWeights,
+    PPCGains,
     Reference,
     Segment,
 )
@@ -108,6 +108,10 @@ class Expect:
     max_mech_energy : on ∫|τ·ω| dt, J.
     max_tracking_rms, max_tracking_final : on the RMS and the last |error| of the
     ``[reference]`` (x − x_r in m, or v − v_r in m/s for a speed reference).
+
+    For a scenario whose verdict rests on a knife edge (:mod:`segway_mj.ensemble`):
+    ensemble : how many seeded copies ``check`` runs (1: the scenario alone).
+    min_pass_share : the share of them that must pass (1: every one).
     """
 
     inside_rho1: bool = True
@@ -124,6 +128,11 @@ class Expect:
     max_mech_energy: float | None = None
     max_tracking_rms: float | None = None
     max_tracking_final: float | None = None
+    ensemble: int = 1
+    min_pass_share: float = 1.0
+
+
+MAX_ENSEMBLE = 1000
 
 
 @dataclass(frozen=True)
@@ -327,6 +336,8 @@ class Scenario:
         for key in METRIC_EXPECTS:  # unset, as before these bounds existed: the same run ids
             if d["expect"][key] is None:
                 del d["expect"][key]
+        if self.expect.ensemble == 1 and self.expect.min_pass_share == 1.0:
+            del d["expect"]["ensemble"], d["expect"]["min_pass_share"]  # the same way
         return d
 
 
@@ -722,7 +733,7 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
         disturbances.append(Disturbance(kind=kind, **vals))
 
     ex = rd.table(raw.get("expect"), "expect")
-    rd.known(ex, "expect.", ("inside_rho1", *_EXPECT))
+    rd.known(ex, "expect.", ("inside_rho1", "ensemble", "min_pass_share", *_EXPECT))
     inside = ex.get("inside_rho1", True)
     if not isinstance(inside, bool):
         raise rd.fail("expect.inside_rho1", "must be true or false")
@@ -736,6 +747,19 @@ def _parse(raw: dict[str, Any], source: str, text: str) -> Scenario:
         for k in ("max_tracking_rms", "max_tracking_final"):
             if k in ex:
                 raise rd.fail(f"expect.{k}", "needs a [reference] table to track")
+    evals["ensemble"] = (
+        _integer(rd, ex, "ensemble", "expect.", MAX_ENSEMBLE) if "ensemble" in ex else 1
+    )
+    if evals["ensemble"] < 1:
+        raise rd.fail("expect.ensemble", f"must be >= 1, got {evals['ensemble']!r}")
+    share = rd.number(ex, "min_pass_share", "expect.", 1.0, positive=True)
+    if share is not None and not share <= 1.0:
+        raise rd.fail("expect.min_pass_share", f"must be in (0, 1], got {share!r}")
+    if share is not None and share < 1.0 and evals["ensemble"] < 2:
+        raise rd.fail(
+            "expect.min_pass_share", "needs an ensemble of 2 copies or more (expect.ensemble)"
+        )
+    evals["min_pass_share"] = share
     expect = Expect(inside_rho1=inside, **evals)
     motor = _parse_motor(rd, raw.get("motor"), plant)
     sensing = _parse_sensing(rd, raw, timestep)

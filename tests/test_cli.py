@@ -526,3 +526,18 @@ def test_a_long_logged_run_streams_in_bounded_memory(tmp_path: Path) -> None:
         assert proc.returncode in (0, 1), proc.stderr
         peaks.append(int(proc.stderr.strip().splitlines()[-1]) / 1024)  # MB
     assert peaks[1] - peaks[0] < 20.0, peaks  # 270 simulated seconds more
+
+
+def test_version_names_the_project_and_the_engine_it_runs_on(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    import mujoco
+    import numba
+
+    import segway_mj
+
+    assert cli("--version") == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1  # one line, whatever the terminal's width
+    assert out.startswith(f"segway-mj {segway_mj.__version__} (mujoco {mujoco.__version__}, ")
+    assert f"numba {numba.__version__}" in out

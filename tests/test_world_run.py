@@ -23,6 +23,7 @@ WORLD_SCENARIOS = (
     "curb",
     "slope-10deg",
     "bumpy-ground",
+    "bumpy-ground-2cm",
     "push-forward",
     "push-sideways",
     "rider-steps-off",
@@ -53,7 +54,7 @@ def test_every_world_scenario_passes_or_fails_check_as_its_expect_says(capsys):
             failing.add(name)
             assert re.search(r"(torque_diverged|fell) at t = ", row), row
     assert code == (1 if failing else 0)
-    assert failing == {"ice-patch", "curb", "slope-10deg", "push-sideways"}
+    assert failing == {"ice-patch", "curb", "slope-10deg", "push-sideways", "bumpy-ground-2cm"}
 
 
 def test_contact_fig2_tracks_paper_fig2_through_segway_mj_run(tmp_path, capsys):
