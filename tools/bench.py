@@ -386,25 +386,43 @@ def sweep_bench(sizes: list[int], duration: float, repeat: int, plants: bool = T
     return 0
 
 
-def startup_bench() -> int:
-    """Wall time of `segway-mj run paper-fig2 --no-log` in a fresh process: cold (numba's
-    cache empty: every law and kernel compiled) and warm (loaded from the cache)."""
+def startup_bench(rounds: int = 5) -> int:
+    """The CLI's wall time in fresh processes against ``python -c "import mujoco, numpy"``
+    (the floor of any command that touches the engine): ``--help``, ``list``, a refusal of
+    bad input and a warm 1-s ``run --no-log``, as the median of ``rounds`` paired ratios (each
+    round times the floor and every command back to back, in alternating order); then the
+    first run after an install (numba's cache empty: every law and kernel compiled), once."""
+    cli = [sys.executable, "-m", "segway_mj.cli"]
+    cases = {
+        "floor": [sys.executable, "-c", "import mujoco, numpy"],
+        "--help": [*cli, "--help"],
+        "list": [*cli, "list"],
+        "refusal (run nope)": [*cli, "run", "nope"],
+        "run 1 s --no-log (warm)": [*cli, "run", "paper-fig2", "--no-log", "--set", "duration_s=1"],
+    }
+
+    def wall(cmd: list[str], env: dict[str, str] | None = None) -> float:
+        t0 = time.perf_counter()
+        subprocess.run(cmd, env=env, check=False, capture_output=True)
+        return time.perf_counter() - t0
+
+    wall(cases["run 1 s --no-log (warm)"])  # the cache warm before the first round
+    ratios: dict[str, list[float]] = {name: [] for name in cases if name != "floor"}
+    floors = []
+    for r in range(rounds):
+        order = list(cases) if r % 2 == 0 else list(reversed(cases))
+        got = {name: wall(cases[name]) for name in order}
+        floors.append(got["floor"])
+        for name in ratios:
+            ratios[name].append(got[name] / got["floor"])
+    print(f"CLI start-up, median of {rounds} paired rounds (floor: python -c 'import mujoco, "
+          f"numpy', median {float(np.median(floors)):.2f} s):")  # fmt: skip
+    for name, values in ratios.items():
+        print(f"  {name:26s} {float(np.median(values)):5.2f}x the floor")
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        cmd = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--no-log"]
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            subprocess.run(cmd, env=env, check=False, capture_output=True)
-            times.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "segway_mj.cli", "list"], env=env, check=True,
-                       capture_output=True)  # fmt: skip
-        listing = time.perf_counter() - t0
-    print("segway-mj run paper-fig2 --no-log (20 s simulated), wall time of the process:")
-    print(f"  cold (numba cache empty, compiles)  {times[0]:6.2f} s")
-    print(f"  warm (compiled code from the cache) {min(times[1:]):6.2f} s")
-    print(f"segway-mj list (no simulation)        {listing:6.2f} s")
+        cold = wall([*cli, "run", "paper-fig2", "--no-log", "--set", "duration_s=1"], env)
+    print(f"  first run after an install (compiles) {cold:6.1f} s")
     return 0
 
 
