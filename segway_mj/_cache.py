@@ -50,16 +50,18 @@ def refresh(root: Path = PACKAGE, stamp: Path = STAMP) -> bool:
     return True
 
 
-def compiled(stamp: Path = STAMP, marker: Path = COMPILED) -> bool:
+def compiled(stamp: Path | None = None, marker: Path | None = None) -> bool:
     """Whether the laws were compiled since the sources (or MuJoCo, or numba) last changed."""
+    stamp, marker = stamp or STAMP, marker or COMPILED
     try:
         return marker.read_text(encoding="ascii") == stamp.read_text(encoding="ascii")
     except (OSError, UnicodeDecodeError):
         return False
 
 
-def mark_compiled(stamp: Path = STAMP, marker: Path = COMPILED) -> None:
+def mark_compiled(stamp: Path | None = None, marker: Path | None = None) -> None:
     """Record that the laws are compiled (silent where the package cannot be written)."""
+    stamp, marker = stamp or STAMP, marker or COMPILED
     with contextlib.suppress(OSError, UnicodeDecodeError):
         tmp = marker.with_name(marker.name + ".partial")
         tmp.write_text(stamp.read_text(encoding="ascii"), encoding="ascii")

@@ -50,6 +50,9 @@ def _compiled_code_cached() -> None:
 
     for hook in ("loop", "callback"):
         simulate(sc, controller=Zero(), hook=hook)
+    from segway_mj import _cache
+
+    _cache.mark_compiled()  # the CLI processes the tests start find the laws compiled
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:

@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 import pytest
+from engine import on_the_lock
 
 from segway_mj.cli import main
 
@@ -19,7 +20,8 @@ def code_blocks(lang: str) -> list[str]:
 
 def test_first_screen_has_install_run_and_test_commands():
     first = code_blocks("bash")[:2]
-    assert "pip install -e '.[dev]'" in first[0] and "segway-mj run paper-fig2" in first[0]
+    assert "pip install -c requirements.lock -e '.[dev]'" in first[0]  # the versions tested
+    assert "segway-mj run paper-fig2" in first[0]
     assert first[1].strip() == "pytest"
     ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
     assert ci.strip().splitlines()[-1] == first[1].strip()  # CI runs exactly that command
@@ -65,6 +67,7 @@ def test_documented_error_lines_are_what_the_cli_prints(example, capsys):
 def test_the_scenario_table_is_current():
     from segway_mj.report import scenario_table
 
+    on_the_lock()
     assert scenario_table() in README, "run: python tools/scenario_table.py, paste into README.md"
 
 
