@@ -4,7 +4,12 @@ from segway_mj import _cache
 
 _cache.refresh()  # before any compiled function is loaded from numba's cache
 
+from typing import TYPE_CHECKING  # noqa: E402
+
 from segway_mj.dynamics import PlantParams  # noqa: E402
+
+if TYPE_CHECKING:  # imported on first use at run time (see __getattr__)
+    from segway_mj.controllers import LQR, PPC, CompiledLaw, Controller, LQRWeights, PPCGains
 
 __version__ = "0.1.0"
 __all__ = [

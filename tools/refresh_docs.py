@@ -1,8 +1,9 @@
 """Regenerate what the README and docs/ quote from runs: python tools/refresh_docs.py [--tables]
 
 The scenario table and the league table of the `paper` suite in README.md (tests check
-both are current) and docs/reproduction.md with docs/figures/ (segway-mj figures --report);
-``--tables``: the README's tables only.
+both are current), the `real-world` suite's table of every law on every scenario, and
+docs/reproduction.md with docs/figures/ (segway-mj figures --report); ``--tables``: the
+README's tables only.
 """
 
 import sys
@@ -25,6 +26,34 @@ rows, _ = league.run_league(league.jobs(suite, league.parse_entrants(",".join(le
 start = text.index("<!-- league:paper -->") + len("<!-- league:paper -->")
 end = text.index("<!-- /league -->")
 text = text[:start] + "\n" + league.markdown(suite, rows) + text[end:]
+
+LABELS = {"ppc": "PPC", "ppc_outer": "ppc_outer", "lqr": "LQR", "lqi": "LQI", "pid": "PID",
+          "smc": "SMC", "hinf": "H∞", "mpc": "MPC", "mrac": "MRAC"}  # fmt: skip
+
+
+def cell(row: dict) -> str:
+    """✓ balanced, "up" completed without settling, ✗ how and when it ended."""
+    if row["balanced"]:
+        return "✓"
+    if row["status"] == "completed":
+        return "up"
+    kind, _, at = row["reason"].partition(" at t = ")
+    word = "fell" if kind == "fell" else "div."
+    return f"✗ {word} {float(at.split()[0]):.2f} s"
+
+
+world = league.load_suite("real-world")
+order = ["ppc", "ppc_outer", "lqr", "lqi", "pid", "smc", "hinf", "mpc", "mrac"]
+rows, _ = league.run_league(league.jobs(world, league.parse_entrants(",".join(order))))
+by = {(r["scenario"], r["controller"]): r for r in rows}
+lines = ["| scenario | " + " | ".join(LABELS[c] for c in order) + " |"]
+lines.append("|---|" + "---|" * len(order))
+for run in world.runs:
+    name = run.label
+    lines.append(f"| `{name}` | " + " | ".join(cell(by[name, c]) for c in order) + " |")
+start = text.index("<!-- league:real-world -->") + len("<!-- league:real-world -->")
+end = text.index("<!-- /league:real-world -->")
+text = text[:start] + "\n" + "\n".join(lines) + "\n" + text[end:]
 readme.write_text(text, encoding="utf-8")
 if "--tables" in sys.argv[1:]:
     sys.exit(0)

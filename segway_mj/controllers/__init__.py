@@ -7,7 +7,18 @@ imported by what runs them, not by reading a scenario.
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:  # what the names are, for the type checker (imported on first use at run time)
+    from segway_mj.controllers.base import (
+        CompiledLaw,
+        Controller,
+        ControllerLoadError,
+        load_controller_class,
+    )
+    from segway_mj.controllers.lqr import LQR, dlqr, lqr_step
+    from segway_mj.controllers.ppc import PPC, ppc_step, rho
+    from segway_mj.controllers.tables import LQRWeights, PPCGains
 
 _WHERE = {
     "CompiledLaw": "base",
@@ -23,7 +34,21 @@ _WHERE = {
     "rho": "ppc",
     "PPCGains": "tables",
 }
-__all__ = sorted(_WHERE)
+__all__ = [
+    "LQR",
+    "PPC",
+    "CompiledLaw",
+    "Controller",
+    "ControllerLoadError",
+    "LQRWeights",
+    "PPCGains",
+    "dlqr",
+    "load_controller_class",
+    "lqr_step",
+    "ppc_step",
+    "rho",
+]
+assert sorted(__all__) == sorted(_WHERE)
 
 
 def __getattr__(name: str) -> Any:
