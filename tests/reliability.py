@@ -17,8 +17,9 @@ import socket
 import stat
 import subprocess
 import sys
+import time
 from collections import Counter
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -116,14 +117,21 @@ def snapshot(folder: Path) -> dict[Path, tuple[int, int, int]]:
 
 
 PROGRESS = re.compile(r"^\r?\[[#-]+\] ")
+# What the first command after an install, an upgrade or a source change says while numba
+# compiles the laws (and once it has): a notice, not an error.
+COMPILE_NOTICE = re.compile(r"^segway-mj: (compiling the laws for this machine|compiled in )")
 
 
 def error_lines(err: str) -> list[str]:
-    """stderr without warnings and progress-bar lines: what must be at most one error."""
+    """stderr without warnings, the compile notice and progress-bar lines: what must be at
+    most one error."""
     return [
         line
         for line in err.replace("\r", "\n").splitlines()
-        if line.strip() and not line.startswith("segway-mj: warning:") and not PROGRESS.match(line)
+        if line.strip()
+        and not line.startswith("segway-mj: warning:")
+        and not PROGRESS.match(line)
+        and not COMPILE_NOTICE.match(line)
     ]
 
 
@@ -151,16 +159,98 @@ def cli_in_process(argv: Sequence[str]) -> int:
         return exc.code
 
 
-def cli_process(*argv: str | Path, cwd: Path | None = None, **popen: Any) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [*CLI, *map(str, argv)],
+# A loaded machine (both cores busy, load average 5): how long a child may take to get going
+# (a CLI process's start, numba loading or compiling its code included) and to finish.
+START_S = 300.0
+FINISH_S = 600.0
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def stop_signals_default(ignore: Iterable[int] = ()) -> Callable[[], None]:
+    """A ``preexec_fn`` that sets the child's SIGINT, SIGTERM and SIGHUP to their default
+    action (unblocked), those in ``ignore`` to ignored, before it execs.
+
+    A child inherits an ignored signal through fork and exec, and ``subprocess`` does not
+    reset it: started from a shell that ignores SIGINT (``trap "" INT``, a background job
+    of a script), Python would not install its KeyboardInterrupt handler, ``signals.install``
+    would leave SIGINT ignored, and a test sending SIGINT would see the work go on. Every
+    child a test signals is started with this, so that what it gets is what the test says.
+    """
+    ignored = frozenset(int(s) for s in ignore)
+    assert ignored <= set(STOP_SIGNALS), ignored
+
+    def preexec() -> None:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, signal.SIG_IGN if sig in ignored else signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+    return preexec
+
+
+def popen(argv: Sequence[str | Path], **kwargs: Any) -> subprocess.Popen[Any]:
+    """``subprocess.Popen`` with the stop signals at their defaults in the child (unless a
+    ``preexec_fn`` is given, e.g. ``stop_signals_default(ignore=[SIGHUP])``)."""
+    kwargs.setdefault("preexec_fn", stop_signals_default())
+    return subprocess.Popen([str(a) for a in argv], **kwargs)
+
+
+def cli_process(*argv: str | Path, cwd: Path | None = None, **kwargs: Any) -> subprocess.Popen[str]:
+    """``segway-mj ARGV`` as a real process, its stop signals at their defaults."""
+    return popen(
+        [*CLI, *argv],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
         cwd=cwd,
-        **popen,
+        **kwargs,
     )
+
+
+def wait_for(
+    ready: Callable[[], Any],
+    what: str,
+    proc: subprocess.Popen[Any] | None = None,
+    timeout: float = START_S,
+    poll: float = 0.01,
+) -> Any:
+    """Poll until ``ready()`` is true (returned); fails with ``what`` after ``timeout`` s,
+    or at once if ``proc`` exits first (with its output)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        got = ready()
+        if got:
+            return got
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(
+                f"{what}: the process exited first ({proc.returncode})\n{_rest(proc)}"
+            )
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what}: not within {timeout:.0f} s")
+        time.sleep(poll)
+
+
+def _rest(proc: subprocess.Popen[Any]) -> str:
+    """What an exited child left on its stdout and stderr."""
+    try:
+        out, err = proc.communicate(timeout=60)
+    except (ValueError, OSError, subprocess.TimeoutExpired) as exc:
+        return f"(its output unread: {exc})"
+    return f"stdout: {out!r}\nstderr: {err!r}"
+
+
+def read_line(proc: subprocess.Popen[str], timeout: float = START_S) -> str:
+    """The first line the child prints (what it says when it is ready), within ``timeout``
+    (the first only: a line already buffered would not wake the selector)."""
+    import selectors
+
+    assert proc.stdout is not None
+    with selectors.DefaultSelector() as sel:
+        sel.register(proc.stdout, selectors.EVENT_READ)
+        if not sel.select(timeout):
+            raise AssertionError(f"no line from the child within {timeout:.0f} s")
+    return proc.stdout.readline()
 
 
 def catches(pid: int, sig: int) -> bool:

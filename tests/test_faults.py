@@ -29,6 +29,7 @@ from reliability import (
     free_port,
     kill_quietly,
     partials,
+    popen,
     remount,
     tally,
     tmpfs,
@@ -308,7 +309,7 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     if not Path(dask[0]).exists():
         dask = [CLI[0], "-m", "distributed.cli.dask_scheduler"]
     procs = [
-        subprocess.Popen(
+        popen(
             [*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
             cwd=folder,
             env=ENV,
@@ -327,7 +328,7 @@ def scheduler(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
 
 def start_worker(address: str, folder: Path) -> subprocess.Popen[bytes]:
     dask = Path(CLI[0]).parent / "dask"
-    return subprocess.Popen(
+    return popen(
         [
             str(dask),
             "worker",

@@ -8,12 +8,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from engine import on_the_lock
+from reliability import FINISH_S, kill_quietly, popen, wait_for
 
 from segway_mj import scenario
 from segway_mj.dynamics import PlantParams
@@ -120,22 +121,28 @@ def test_a_stopped_league_resumes_without_losing_or_repeating_a_run(tmp_path):
         "--controllers", "mpc,pid", "--workers", "1", "-o", str(out),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(
+    proc = popen(  # SIGINT, SIGTERM and SIGHUP at their defaults, whatever the shell ignores
         cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
     )
     parts = league.parts_dir(out)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(parts.glob("*.parquet"))) < 2:
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
+    try:
+        wait_for(
+            lambda: len(list(parts.glob("*.parquet"))) >= 2,
+            "the league never finished 2 parts",
+            proc,
+            poll=0.1,
+        )
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=FINISH_S)
+    finally:
+        kill_quietly(proc)
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert b"resume" in err
     first = pq.read_table(out)
     assert first.schema.metadata[b"segway_mj.complete"] == b"false"
     kept = first.num_rows
     assert 2 <= kept < 16 and not parts.exists()
-    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, timeout=600)
+    done = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, timeout=2 * FINISH_S)
     assert done.returncode == 0, done.stderr
     final = pq.read_table(out)
     assert final.num_rows == 16
@@ -194,6 +201,7 @@ def test_shipped_suites_load():
 
 
 def test_the_readme_league_table_is_current():
+    on_the_lock()
     suite = league.load_suite("paper")
     rows, _ = league.run_league(league.jobs(suite, league.parse_entrants(",".join(league.LAWS))))
     readme = (ROOT / "README.md").read_text(encoding="utf-8")

@@ -21,6 +21,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pytest
 from conftest import rerun_binary
+from reliability import popen
 from rerun.chunk import RrdReader
 
 from segway_mj.cli import main
@@ -335,7 +336,7 @@ def test_connect_streams_the_run_to_a_listening_viewer(tmp_path: Path) -> None:
         port = s.getsockname()[1]
     received = tmp_path / "received.rrd"
     binary = os.path.join(os.path.dirname(rerun_cli.__file__), "rerun")  # not the wrapper
-    receiver = subprocess.Popen(
+    receiver = popen(
         [binary, "--bind", "127.0.0.1", "--port", str(port), "--save", str(received)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -402,8 +403,9 @@ def test_replay_with_nowhere_to_go_is_bad_input(
 
 
 def cli_process(*argv: str | Path, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
-    """``segway-mj`` as its own process: its stderr is all the user sees, Rerun's core's too."""
-    return subprocess.Popen(
+    """``segway-mj`` as its own process (its stop signals at their defaults): its stderr is
+    all the user sees, Rerun's core's too."""
+    return popen(
         [sys.executable, "-m", "segway_mj.cli", *map(str, argv)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -575,7 +577,7 @@ def test_a_recording_gets_its_name_only_when_finished(tmp_path: Path) -> None:
 def test_a_viewer_killed_mid_run_is_one_warning_and_the_run_finishes(tmp_path: Path) -> None:
     port = free_port()
     url = f"rerun+http://127.0.0.1:{port}/proxy"
-    receiver = subprocess.Popen(
+    receiver = popen(
         [
             viewer_binary(),
             "--bind",
@@ -667,7 +669,7 @@ def xvfb() -> Iterator[str]:
     """A real X server on a free display number (Debian's xvfb); yields its DISPLAY."""
     if shutil.which("Xvfb") is None:
         pytest.skip("needs Xvfb (Debian: xvfb; .ci/run installs it)")
-    server = subprocess.Popen(
+    server = popen(
         ["Xvfb", "-displayfd", "1", "-nolisten", "tcp", "-screen", "0", "1280x800x24"],
         stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL,

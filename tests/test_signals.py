@@ -2,19 +2,33 @@
 
 A real ``segway-mj run`` in a subprocess gets the real signal while it simulates: to its
 own process, to its whole process group (the MCAP writer included), or from ``timeout``.
+
+Every child is started with SIGINT, SIGTERM and SIGHUP at their default action (or one
+deliberately ignored), whatever the shell running pytest ignores, and is signalled only once
+it says it is under way (its log grows, or it prints a line), with deadlines for a loaded
+machine.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from reliability import (
+    FINISH_S,
+    error_lines,
+    kill_quietly,
+    popen,
+    read_line,
+    stop_signals_default,
+    wait_for,
+)
 
 from segway_mj.mcap_log import read_log
 
@@ -23,31 +37,44 @@ RUN = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--set", "dur
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
-def start(log: Path, *extra: str, **popen: object) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [*RUN, "--mcap", str(log), *extra],
+def start(
+    log: Path, *extra: str, argv: tuple[str, ...] = (), **kwargs: object
+) -> subprocess.Popen[str]:
+    """``segway-mj run`` (behind ``argv``, e.g. ``timeout``), its stop signals at their
+    defaults unless ``preexec_fn`` says otherwise."""
+    return popen(
+        [*argv, *RUN, "--mcap", str(log), *extra],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
-        **popen,  # type: ignore[call-overload]
+        **kwargs,
     )
 
 
 def wait_until_running(proc: subprocess.Popen[str], log: Path) -> None:
-    """Until the writer has flushed a few simulated seconds: the run is in progress."""
-    deadline = time.monotonic() + 60
-    while not (log.exists() and log.stat().st_size > 150_000):
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "the run never got going"
-        time.sleep(0.02)
+    """Until the writer has flushed a few simulated seconds: the run is in progress (a
+    loaded machine may take minutes to get there: numba loads or compiles first)."""
+    try:
+        wait_for(
+            lambda: log.exists() and log.stat().st_size > 150_000,
+            "the run never got going",
+            proc,
+            poll=0.02,
+        )
+    except BaseException:
+        kill_quietly(proc)  # not left to simulate its 10 hours
+        raise
 
 
 def assert_interrupted(proc: subprocess.Popen[str], log: Path, signum: int) -> None:
-    _out, err = proc.communicate(timeout=60)
+    try:
+        _out, err = proc.communicate(timeout=FINISH_S)
+    finally:
+        kill_quietly(proc)
     assert proc.returncode == 128 + signum, (proc.returncode, err)
     assert "Traceback" not in err
-    assert err.splitlines() == [
+    assert error_lines(err) == [  # the compile notice aside (a run after a source change)
         f"segway-mj: interrupted ({signal.Signals(signum).name}); logs written so far are finished"
     ]
     cols, meta = read_log(log)  # the normal reader: the file is finished
@@ -81,33 +108,35 @@ def test_timeout_minus_s_term(tmp_path: Path) -> None:
     if exe is None:
         pytest.skip("coreutils' timeout is not installed")
     log = tmp_path / "run.mcap"
-    proc = subprocess.Popen(
-        [exe, "--preserve-status", "-s", "TERM", "15", *RUN, "--mcap", str(log)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=ENV,
-    )
-    wait_until_running(
-        proc, log
-    )  # timeout fires 15 s after the start, well into the run (a loaded machine starts slowly)
-    assert_interrupted(proc, log, signal.SIGTERM)
+    # A timer far off; once the run is logging, SIGALRM to ``timeout`` is its timer running
+    # out there and then (coreutils): it sends the TERM to the run, as on expiry.
+    proc = start(log, argv=(exe, "--preserve-status", "-s", "TERM", "3600"))
+    try:
+        wait_until_running(proc, log)
+        os.kill(proc.pid, signal.SIGALRM)
+        assert_interrupted(proc, log, signal.SIGTERM)
+    finally:  # `timeout` leads a process group of its own: the run in it, if it is left
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 def test_nohup_keeps_sighup_ignored(tmp_path: Path) -> None:
     """A run started with SIGHUP ignored (``nohup``) goes on when the terminal closes."""
     log = tmp_path / "run.mcap"
-    proc = subprocess.Popen(
+    proc = popen(
         [*RUN[:-1], "duration_s=4", "--mcap", str(log)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
-        preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN),
+        preexec_fn=stop_signals_default(ignore=[signal.SIGHUP]),  # what nohup does
     )
-    wait_until_running(proc, log)
-    os.kill(proc.pid, signal.SIGHUP)
-    _out, err = proc.communicate(timeout=60)
+    try:
+        wait_until_running(proc, log)
+        os.kill(proc.pid, signal.SIGHUP)
+        _out, err = proc.communicate(timeout=FINISH_S)
+    finally:
+        kill_quietly(proc)
     assert proc.returncode == 1, err  # 4 s are too short to settle: [expect] missed, no signal
     cols, meta = read_log(log)
     assert meta["run"]["status"] == "completed" and len(cols["t"]) == 4000
@@ -126,7 +155,7 @@ class Node:
 
 def slow_callback(_ref):
     print("in-callback", flush=True)
-    time.sleep(30)  # the signal comes now, inside the collector's callback
+    time.sleep(3600)  # the signal comes now, inside the collector's callback, and ends it
 
 
 try:
@@ -149,17 +178,19 @@ except signals.Interrupted as exc:
 def test_a_signal_inside_a_garbage_collector_callback_still_stops(signum: int) -> None:
     # Python drops an exception raised in a weakref callback ("Exception ignored"): the
     # stop must be delivered again and raised where the collector was running.
-    proc = subprocess.Popen(
+    proc = popen(
         [sys.executable, "-c", GC_CALLBACK],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        cwd=Path(__file__).resolve().parents[1],
+        cwd=ROOT,
     )
-    assert proc.stdout is not None
-    assert proc.stdout.readline().strip() == "in-callback"
-    os.kill(proc.pid, signum)
-    out, err = proc.communicate(timeout=20)
+    try:
+        assert read_line(proc).strip() == "in-callback"
+        os.kill(proc.pid, signum)
+        out, err = proc.communicate(timeout=FINISH_S)
+    finally:
+        kill_quietly(proc)
     assert "Exception ignored" not in err, err
     assert out.split() == ["interrupted"], (out, err)
     assert proc.returncode == 128 + signum

@@ -24,6 +24,7 @@ from typing import Any
 
 import pytest
 from reliability import (
+    FINISH_S,
     catches,
     check_outputs,
     cli_process,
@@ -31,6 +32,7 @@ from reliability import (
     kill_quietly,
     partials,
     tally,
+    wait_for,
 )
 
 SWEEP = """name = "tiny"
@@ -64,6 +66,8 @@ class Outcome:
 
 
 def start(work: Path, argv: list[str]) -> Any:
+    """The command in a session of its own, SIGINT, SIGTERM and SIGHUP at their defaults
+    (``cli_process``) whatever the shell running pytest ignores."""
     work.mkdir(parents=True, exist_ok=True)
     (work / "tiny.toml").write_text(SWEEP)
     return cli_process(*argv, cwd=work, start_new_session=True)
@@ -71,11 +75,11 @@ def start(work: Path, argv: list[str]) -> Any:
 
 def wait_ready(proc: Any, t0: float) -> float:
     """Until the command has its stop-signal handlers (before that a signal is the
-    interpreter's default: see the test of that window below)."""
-    while not catches(proc.pid, signal.SIGTERM):
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() - t0 < 60, "the command never started"
-        time.sleep(0.002)
+    interpreter's default: see the test of that window below). On a loaded machine the
+    start may take minutes."""
+    wait_for(
+        lambda: catches(proc.pid, signal.SIGTERM), "the command never started", proc, poll=0.002
+    )
     return time.monotonic() - t0
 
 
@@ -95,7 +99,7 @@ def execute(
                 (os.killpg if group else os.kill)(proc.pid, sig)
                 sent = time.monotonic() - t0 - ready
                 tally("signals sent")
-        out, err = proc.communicate(timeout=180)
+        out, err = proc.communicate(timeout=FINISH_S)
     finally:
         kill_quietly(proc)
     return Outcome(proc.returncode, out, err, ready, time.monotonic() - t0 - ready, sent)
@@ -201,20 +205,33 @@ def test_a_stop_signal_at_a_random_moment(
         same_rows(rows_of(work / "out" / "tiny.parquet"), rows_of(Path(ref.stdout)))
 
 
+def stopped(pid: int) -> bool:
+    """Whether ``pid`` is stopped (state T in /proc/PID/stat)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "T"
+    except OSError:
+        return False
+
+
 def test_a_signal_before_the_handlers_is_the_default_and_leaves_nothing(
     tmp_path: Path,
 ) -> None:
     """SIGTERM while Python is still importing: killed by the default action, nothing
     written (the work had not begun)."""
     work = tmp_path / "work"
-    proc = start(work, COMMANDS["run"])
+    proc = start(work, COMMANDS["run"])  # returns once the child has exec'd Python
     try:
-        time.sleep(0.05)
+        # Held still at once, however fast or slow the machine: checked to have no handler
+        # yet, the SIGTERM is the default action's (fatal even to a stopped process).
+        os.kill(proc.pid, signal.SIGSTOP)
+        wait_for(lambda: stopped(proc.pid), "the command never stopped", proc, timeout=60)
+        assert not catches(proc.pid, signal.SIGTERM), "its handlers came before the SIGSTOP"
         os.kill(proc.pid, signal.SIGTERM)
         tally("signals sent")
-        _, err = proc.communicate(timeout=60)
+        os.kill(proc.pid, signal.SIGCONT)
+        _, err = proc.communicate(timeout=FINISH_S)
     finally:
         kill_quietly(proc)
-    assert proc.returncode in (-signal.SIGTERM, 128 + signal.SIGTERM), err
+    assert proc.returncode == -signal.SIGTERM, err
     assert "Traceback" not in err
     assert check_outputs(outputs(work)) == [] and partials(work) == []

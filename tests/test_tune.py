@@ -8,10 +8,10 @@ import signal
 import sqlite3
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+from reliability import FINISH_S, kill_quietly, popen, wait_for
 
 from segway_mj import scenario
 from segway_mj.cli import main
@@ -83,20 +83,23 @@ def test_a_stopped_study_resumes_and_keeps_every_finished_trial(small_suite, tmp
         "--storage", f"sqlite:///{db_path}", "-o", str(tmp_path / "t.toml"),
     ]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(
+    proc = popen(  # SIGINT, SIGTERM and SIGHUP at their defaults, whatever the shell ignores
         [*cmd, "--trials", "200"], env=env, cwd=tmp_path,
         stdout=subprocess.PIPE, stderr=subprocess.PIPE,
     )  # fmt: skip
-    deadline = time.monotonic() + 180
-    while time.monotonic() < deadline:
+
+    def three_trials_done() -> bool:
         try:
-            if db_path.exists() and len(_complete_trials(db_path)) >= 3:
-                break
+            return db_path.exists() and len(_complete_trials(db_path)) >= 3
         except sqlite3.OperationalError:  # the study's tables are not there yet
-            pass
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
+            return False
+
+    try:
+        wait_for(three_trials_done, "the study never finished 3 trials", proc, poll=0.2)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=FINISH_S)
+    finally:
+        kill_quietly(proc)
     assert proc.returncode == 128 + signal.SIGTERM, err
     kept = _complete_trials(db_path)
     assert 3 <= len(kept) < 200
@@ -106,7 +109,7 @@ def test_a_stopped_study_resumes_and_keeps_every_finished_trial(small_suite, tmp
     assert not (tmp_path / "t.toml").exists()  # no overlay from a stopped study
     more = len(kept) + 2
     done = subprocess.run([*cmd, "--trials", str(more)], env=env, cwd=tmp_path,
-                          capture_output=True, timeout=600)  # fmt: skip
+                          capture_output=True, timeout=2 * FINISH_S)  # fmt: skip
     assert done.returncode == 0, done.stderr
     final = _complete_trials(db_path)
     assert len(final) == more
