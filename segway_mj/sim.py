@@ -23,6 +23,7 @@ from segway_mj.native.mjapi import timers_off
 from segway_mj.plant import DesignPlant, Plant
 from segway_mj.result import STOP_KINDS, Event, RunResult
 from segway_mj.scenario import Scenario
+from segway_mj.signals import held
 
 __all__ = [
     "FALL_ANGLE",
@@ -199,25 +200,10 @@ def simulate(
         events = [run.event_now("error", f"{type(exc).__name__}: {exc}")]
         raise
     finally:
-        # Whatever raised, the rows taken so far reach the sinks and every sink is closed.
-        try:
-            run.drain(deliver)
-        except Exception:  # already failing: the sinks must still be closed
-            if status == "completed":
-                raise
-        finally:
-            result = run.result(name, blocks, status, events)
-            verdict = judge(result, summarize(result))
-            record = [
-                *result.events,
-                Event(
-                    result.stats.duration,
-                    "verdict",
-                    "PASS" if verdict.passed else "FAIL: " + "; ".join(verdict.failures),
-                ),
-            ]
-            for s in opened:
-                s.close(status, record)
+        # Whatever raised, the rows taken so far reach the sinks and every sink is closed;
+        # a stop signal that comes meanwhile waits until they are (then it is raised).
+        with held():
+            result = _finish(run, name, deliver, blocks, status, events, opened)
     if run.controller_failure is not None:
         raise ControllerError(run.controller_failure)
     return result
@@ -650,6 +636,38 @@ def runs_compiled(cls: type) -> bool:
     law = next((c for c in mro if "compiled" in vars(c)), None)
     call = next((c for c in mro if "__call__" in vars(c)), None)
     return law is not None and call in law.__mro__
+
+
+def _finish(
+    run: _Run,
+    name: str,
+    deliver: Callable[[dict[str, np.ndarray]], None],
+    blocks: list[dict[str, np.ndarray]],
+    status: str,
+    events: list[Event],
+    opened: list[Sink],
+) -> RunResult:
+    """The end of every run, however it ended: the last rows to the sinks, the result and
+    its verdict, every sink closed with them."""
+    try:
+        run.drain(deliver)
+    except Exception:  # already failing: the sinks must still be closed
+        if status == "completed":
+            raise
+    finally:
+        result = run.result(name, blocks, status, events)
+        verdict = judge(result, summarize(result))
+        record = [
+            *result.events,
+            Event(
+                result.stats.duration,
+                "verdict",
+                "PASS" if verdict.passed else "FAIL: " + "; ".join(verdict.failures),
+            ),
+        ]
+        for s in opened:
+            s.close(status, record)
+    return result
 
 
 def _warnings(d: mujoco.MjData) -> str:

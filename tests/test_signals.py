@@ -194,3 +194,52 @@ def test_a_signal_inside_a_garbage_collector_callback_still_stops(signum: int) -
     assert "Exception ignored" not in err, err
     assert out.split() == ["interrupted"], (out, err)
     assert proc.returncode == 128 + signum
+
+
+SIGNAL_AT_THE_END = """
+import os, signal, sys
+from segway_mj import scenario, signals
+from segway_mj.mcap_log import McapSink
+from segway_mj.sim import simulate
+
+signals.install()
+
+
+class SignalAtClose:  # a sink that, as the run ends, gets the process a real SIGTERM
+    def open(self, scenario, metadata):
+        pass
+
+    def write(self, columns):
+        pass
+
+    def close(self, status, events):
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+try:
+    simulate(
+        scenario.load("paper-fig2", ["duration_s=0.5"]),
+        sinks=[SignalAtClose(), McapSink(sys.argv[1])],
+    )
+    sys.exit(0)
+except signals.Interrupted as exc:
+    sys.exit(signals.exit_code(exc)[0])
+"""
+
+
+def test_a_stop_signal_while_the_sinks_close_still_finishes_every_log(tmp_path: Path) -> None:
+    """The gap between the last physics step and the last sink's close: a SIGTERM there
+    (sent by the first sink's close, so it lands in the gap every time) waits until every
+    sink is closed, then stops the process as any other."""
+    log = tmp_path / "end.mcap"
+    proc = popen(
+        [sys.executable, "-c", SIGNAL_AT_THE_END, str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+    try:
+        _out, err = proc.communicate(timeout=FINISH_S)
+    finally:
+        kill_quietly(proc)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    cols, meta = read_log(log)  # finished: the normal reader opens it
+    assert meta["run"]["status"] == "completed" and len(cols["t"]) == 500
