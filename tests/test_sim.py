@@ -37,11 +37,17 @@ def test_ci_scenario_keeps_rho1_at_every_physics_step_and_meets_expect(name):
 
 @pytest.mark.parametrize("name", KNOWN_FAILURES)
 def test_known_failures_fail_with_a_reason_and_a_time(name):
-    run = simulate(scenario.load(name))
-    verdict = judge(run)
-    assert not verdict.passed
+    """A known failure fails; one judged by its ensemble fails its share (a copy of it may
+    pass: on MuJoCo 4.0.1 bumpy-ground-2cm's first copy does), every failing copy named."""
+    from segway_mj.ensemble import copies
+
+    sc = scenario.load(name)
+    verdicts = [judge(simulate(c)) for c in copies(sc, sc.expect.ensemble)]
+    assert sum(v.passed for v in verdicts) / len(verdicts) < sc.expect.min_pass_share
     reasons = ("torque_diverged at t = ", "fell at t = ", "left the rho1 envelope at t = ")
-    assert any(f.startswith(reasons) for f in verdict.failures), verdict.failures
+    for verdict in verdicts:
+        if not verdict.passed:
+            assert any(f.startswith(reasons) for f in verdict.failures), verdict.failures
 
 
 def test_45_degrees_with_zeta0_zero_diverges_cleanly_near_9_s():

@@ -52,7 +52,8 @@ def test_every_world_scenario_passes_or_fails_check_as_its_expect_says(capsys):
         assert passed == ("known-failure" not in sc.tags), row
         if not passed:
             failing.add(name)
-            assert re.search(r"(torque_diverged|fell) at t = ", row), row
+            # a single run's stop, or an ensemble's share (its first copy may pass)
+            assert re.search(r"(torque_diverged|fell) at t = |copies pass \(share .* < ", row), row
     assert code == (1 if failing else 0)
     assert failing == {"ice-patch", "curb", "slope-10deg", "push-sideways", "bumpy-ground-2cm"}
 
