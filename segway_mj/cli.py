@@ -944,8 +944,12 @@ def _compile_notice() -> Any:
         flush=True,
     )
     start = time.monotonic()
+    said: list[bool] = []
 
-    def done() -> None:
+    def done() -> None:  # once, however many runs call it (check: one per scenario)
+        if said:
+            return
+        said.append(True)
         _cache.mark_compiled()
         print(f"segway-mj: compiled in {time.monotonic() - start:.0f} s", file=sys.stderr)
 

@@ -54,6 +54,10 @@ def test_the_first_run_after_an_install_says_it_compiles_then_never_again(
     assert _cache.compiled()
     assert main(argv) == 1
     assert capsys.readouterr().err == ""
+    (tmp_path / "compiled").unlink()
+    assert main(["check", "paper-fig2", "paper-fig3", "--set", "duration_s=0.1"]) == 1
+    notice = [x for x in capsys.readouterr().err.splitlines() if "compil" in x]
+    assert len(notice) == 2 and notice[1].startswith("segway-mj: compiled in ")  # once each
     assert main(["run", "nope"]) == 2  # a refusal is not a run: nothing about compiling
     (tmp_path / "compiled").unlink()
     assert main(["run", "nope"]) == 2
