@@ -77,3 +77,34 @@ def test_a_run_does_import_the_loop(tmp_path: Path) -> None:
     )
     assert got == 1  # too short to settle
     assert {"numba", "segway_mj.native.kernel", "segway_mj.sim"} <= set(loaded)
+
+
+BLAS_PROBE = """
+import json, sys
+import numpy as np
+from numba import njit
+from segway_mj._numba import load_registries
+load_registries()
+import numba.np.arraymath as arraymath
+before = [m for m in ("scipy.linalg", "scipy.linalg.cython_blas") if m in sys.modules]
+
+@njit
+def dot(a, b):
+    return np.dot(a, b)
+
+a = np.arange(6.0).reshape(2, 3)
+b = np.arange(12.0).reshape(3, 4)
+print(json.dumps({"blas": arraymath._HAVE_BLAS, "before": before,
+                  "same": bool(np.array_equal(dot(a, b), a @ b))}))
+"""
+
+
+def test_numba_starts_without_scipy_linalg_and_its_blas_still_works() -> None:
+    """numba's BLAS probe is answered without importing scipy.linalg; numba still knows it
+    has BLAS, and a compiled function that calls it gets the real one (the same product)."""
+    out = subprocess.run(
+        [sys.executable, "-c", BLAS_PROBE], capture_output=True, text=True, timeout=300,
+        check=True,
+    )  # fmt: skip
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got == {"blas": True, "before": [], "same": True}

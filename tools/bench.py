@@ -395,6 +395,14 @@ def startup_bench(rounds: int = 5) -> int:
     cli = [sys.executable, "-m", "segway_mj.cli"]
     cases = {
         "floor": [sys.executable, "-c", "import mujoco, numpy"],
+        # numba's own start (its import and its registries, which any cache load installs):
+        # the least a compiled run can cost before the project's first line runs
+        "numba's start (floor + numba)": [
+            sys.executable,
+            "-c",
+            "import mujoco, numpy; from segway_mj._numba import load_registries; "
+            "load_registries()",
+        ],
         "--help": [*cli, "--help"],
         "list": [*cli, "list"],
         "refusal (run nope)": [*cli, "run", "nope"],
@@ -418,7 +426,7 @@ def startup_bench(rounds: int = 5) -> int:
     print(f"CLI start-up, median of {rounds} paired rounds (floor: python -c 'import mujoco, "
           f"numpy', median {float(np.median(floors)):.2f} s):")  # fmt: skip
     for name, values in ratios.items():
-        print(f"  {name:26s} {float(np.median(values)):5.2f}x the floor")
+        print(f"  {name:30s} {float(np.median(values)):5.2f}x the floor")
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
         cold = wall([*cli, "run", "paper-fig2", "--no-log", "--set", "duration_s=1"], env)
