@@ -26,8 +26,7 @@ def _blas_present() -> bool:
     if spec is None or not spec.submodule_search_locations:
         return False
     return any(
-        any(Path(root, "linalg").glob("cython_blas*"))
-        for root in spec.submodule_search_locations
+        any(Path(root, "linalg").glob("cython_blas*")) for root in spec.submodule_search_locations
     )
 
 

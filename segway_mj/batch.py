@@ -29,7 +29,7 @@ from segway_mj.controllers import PPC, CompiledLaw, PPCGains
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
-from segway_mj.native.mjapi import timers_off
+from segway_mj.pipeline.mjapi import timers_off
 from segway_mj.plant import Plant, thread_model
 from segway_mj.result import RunStats
 from segway_mj.scenario import ControllerSpec, Scenario
@@ -233,7 +233,7 @@ def run_python(sc: Scenario) -> RunSummary:
 
 def run_one(sc: Scenario, cancel: threading.Event | None = None) -> RunSummary:
     """Any scenario's run as a sweep row; a run that cannot be made is an ``error`` row."""
-    with timers_off():  # MuJoCo's profiling clock: a quarter of a step (native.mjapi)
+    with timers_off():  # MuJoCo's profiling clock: a quarter of a step (pipeline.mjapi)
         return _run_one(sc, cancel)
 
 

@@ -350,7 +350,7 @@ def test_runs_step_with_mujocos_profiling_clock_off_and_put_it_back():
     import mujoco
 
     from segway_mj.batch import simulate_batch
-    from segway_mj.native import mjapi
+    from segway_mj.pipeline import mjapi
 
     assert mjapi.timers_enabled()  # the bindings' default
     seen: list[bool] = []

@@ -231,7 +231,7 @@ def test_a_stopped_callback_zeroes_every_actuator_of_the_3d_model() -> None:
     from numba import njit
 
     from segway_mj.native import kernel as kn
-    from segway_mj.native.mjapi import as_ptr
+    from segway_mj.pipeline.mjapi import as_ptr
     from segway_mj.world.model import load_model3d
 
     @njit

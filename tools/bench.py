@@ -39,7 +39,7 @@ import numpy as np
 from segway_mj import scenario as scenario_mod
 from segway_mj.cli import main as cli_main
 from segway_mj.mcap_log import McapSink
-from segway_mj.native.mjapi import timers_off
+from segway_mj.pipeline.mjapi import timers_off
 from segway_mj.plant import Plant
 from segway_mj.rerun_log import RerunSink
 from segway_mj.sim import make_controller, simulate
@@ -400,8 +400,7 @@ def startup_bench(rounds: int = 5) -> int:
         "numba's start (floor + numba)": [
             sys.executable,
             "-c",
-            "import mujoco, numpy; from segway_mj._numba import load_registries; "
-            "load_registries()",
+            "import mujoco, numpy; from segway_mj._numba import load_registries; load_registries()",
         ],
         "--help": [*cli, "--help"],
         "list": [*cli, "list"],

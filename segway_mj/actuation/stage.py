@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 
 from segway_mj.actuation import motor
-from segway_mj.native.workspace import Stage
+from segway_mj.pipeline.stage import Stage
 from segway_mj.scenario import Scenario
 
 # The DC-motor actuators of each model: the planar model's one, the 3D model's per wheel.

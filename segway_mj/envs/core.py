@@ -4,7 +4,7 @@ An episode holds the run's plant (the planar :class:`~segway_mj.plant.Plant` or 
 :class:`~segway_mj.world.plant3d.Segway3D`, built by :func:`segway_mj.sim.run_plant`) and a
 workspace laid out for a Python controller (:func:`segway_mj.native.workspace.external`),
 and steps it exactly as ``segway-mj run`` steps a ``module:Class`` controller
-(``sim._Run._python_driver``, the ``loop`` hook): the observation is what that controller
+(``sim.python_driver``, the ``loop`` hook): the observation is what that controller
 would be called with (:func:`segway_mj.sim.estimate_now` where it gets an estimate or the
 3D model's planar-equivalent state), the torque goes in the ``EXTERNAL_U`` slot,
 :func:`~segway_mj.native.kernel.advance_held` runs one control period of physics steps, and
@@ -39,7 +39,7 @@ from numba import _helperlib, njit
 from segway_mj import sim
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
-from segway_mj.native.mjapi import as_ptr, timers_off
+from segway_mj.pipeline.mjapi import as_ptr, timers_off
 from segway_mj.scenario import Scenario
 
 REWARD_WEIGHTS = {"theta": 4.0, "torque": 0.1, "v": 0.1, "x": 0.01}
@@ -192,7 +192,7 @@ class Episode:
         # A 3D plant's reset also undoes the last episode's model edits (rider, payload).
         plant.reset(theta=ini.theta, theta_dot=ini.theta_dot, x=ini.x, v=ini.v)
         self.pipeline = workspace.pipeline_for(sc, plant if sc.world.is3d else None)
-        self.estimator = sim._user_estimator(sc, self.pipeline)
+        self.estimator = sim.user_estimator(sc, self.pipeline)
         self.estimated = sim.observes_estimate(sc, self.pipeline)
         m = plant.model
         ws = workspace.build(

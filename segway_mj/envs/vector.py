@@ -26,7 +26,7 @@ from numba import njit
 from segway_mj.envs import core
 from segway_mj.envs.segway import SegwayEnv
 from segway_mj.native import kernel as kn
-from segway_mj.native.mjapi import timers_off
+from segway_mj.pipeline.mjapi import timers_off
 from segway_mj.scenario import Scenario
 
 ENDS = core.ENDS  # why an episode ended, by the code step_all writes

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import mujoco
@@ -11,6 +10,7 @@ import numpy as np
 
 from segway_mj.controllers.base import CompiledLaw
 from segway_mj.native import kernel as kn
+from segway_mj.pipeline.stage import Pipeline, Stage
 from segway_mj.result import RunStats
 from segway_mj.scenario import Scenario
 
@@ -42,56 +42,6 @@ def wrench_schedule(scenario: Scenario) -> list[tuple[int, tuple[float, float, f
         if not schedule or schedule[-1][1] != w:
             schedule.append((k, w))
     return schedule
-
-
-@dataclass(frozen=True)
-class Stage:
-    """One stage of the pipeline as the workspace holds it.
-
-    ``kind`` selects the compiled code (0: off, the ``ideal`` estimator, a pass-through:
-    the stage then costs one comparison per step); ``data`` is its region's initial contents
-    (parameters, then memory; copied per run); ``signals`` and ``units`` name what the stage
-    writes to its logged signals at every step (logged after the law's internals).
-    """
-
-    kind: int = 0
-    data: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    signals: tuple[str, ...] = ()
-    units: tuple[str, ...] = ()
-
-
-@dataclass(frozen=True)
-class Pipeline:
-    """The stages between the plant and MuJoCo's ``ctrl``, in the order a step runs them:
-    plant state -> sensing -> estimator -> (the law) -> actuation (``plant``: off on the
-    planar model; on the 3D model it also drives the wheels, see
-    :mod:`segway_mj.world.stage`)."""
-
-    sensing: Stage = field(default_factory=Stage)
-    estimator: Stage = field(default_factory=Stage)
-    actuation: Stage = field(default_factory=Stage)
-    plant: Stage = field(default_factory=Stage)
-    reference: Stage = field(default_factory=Stage)
-
-    @property
-    def stages(self) -> tuple[tuple[int, Stage], ...]:
-        """(header base slot, stage) of each stage, in order."""
-        return (
-            (kn.PLANT, self.plant),
-            (kn.SENSING, self.sensing),
-            (kn.ESTIMATOR, self.estimator),
-            (kn.ACTUATION, self.actuation),
-            (kn.REFERENCE, self.reference),  # last: the other stages' rows stay as they were
-        )
-
-    @property
-    def signals(self) -> dict[str, str]:
-        """Every logged signal of the run, in row order, and its unit."""
-        return {
-            name: unit
-            for _, stage in self.stages
-            for name, unit in zip(stage.signals, stage.units, strict=True)
-        }
 
 
 def pipeline_for(scenario: Scenario, plant: Any = None) -> Pipeline:
@@ -151,40 +101,71 @@ def build(
     """
     pipeline = pipeline_for(scenario) if pipeline is None else pipeline
     schedule = wrench_schedule(scenario)
-    n_mem, n_par, n_out = len(law.memory), len(law.params), len(law.internal_names)
-    n_sig = len(pipeline.signals)
     sizes = {
         "schedule": 4 * len(schedule),
         "xfrc": 6 * nbody,
         "qacc": nv,
         "state": 7,
         "s4": 4,
-        "mem": n_mem,
-        "par": n_par,
-        "out": n_out,
+        "mem": len(law.memory),
+        "par": len(law.params),
+        "out": len(law.internal_names),
         **{f"stage{base}": len(stage.data) for base, stage in pipeline.stages},
-        "sig": n_sig,
-        "rows": row_capacity * (kn.ROW_FIXED + n_out + n_sig),
+        "sig": len(pipeline.signals),
+        "rows": row_capacity * (kn.ROW_FIXED + len(law.internal_names) + len(pipeline.signals)),
     }
     offsets, at = {}, kn.HEADER
     for name, size in sizes.items():
         offsets[name] = at
         at += size
     ws = np.zeros(at)
-    g = scenario.controller.ppc  # the envelope every controller is held to
     ws[kn.LENGTH] = at
+    _scenario_slots(ws, scenario, schedule, offsets["schedule"])
+    ws[kn.CHASSIS], ws[kn.NBODY], ws[kn.XFRC] = chassis, nbody, offsets["xfrc"]
+    ws[kn.QACC], ws[kn.NV] = offsets["qacc"], nv
+    ws[kn.STATE], ws[kn.S4] = offsets["state"], offsets["s4"]
+    _law_slots(ws, law, offsets)
+    ws[kn.ROWS], ws[kn.ROW_CAP] = offsets["rows"], row_capacity
+    _stage_slots(ws, pipeline, offsets)
+    if pipeline.sensing.kind != 0:
+        if data is None:
+            raise ValueError("sensing is on: workspace.build needs the run's MjData")
+        ws[kn.SENSORDATA], ws[kn.N_SENSORDATA] = data.sensordata.ctypes.data, data.sensordata.size
+    if pipeline.actuation.kind != 0:
+        from segway_mj.actuation.stage import check_model
+
+        check_model(data)
+    return ws
+
+
+def _scenario_slots(
+    ws: np.ndarray,
+    scenario: Scenario,
+    schedule: list[tuple[int, tuple[float, float, float]]],
+    at: int,
+) -> None:
+    """The scenario's numbers in the header: periods, torque limit, the envelope, the settle
+    band, the disturbance schedule (written at ``at``), the statistics' starting values."""
+    g = scenario.controller.ppc  # the envelope every controller is held to
     ws[kn.DT], ws[kn.HOLD] = scenario.timestep, scenario.hold
     ws[kn.TAU_MAX] = scenario.plant.tau_max
     ws[kn.RHO1_0], ws[kn.RHO1_INF], ws[kn.L1] = g.rho1_0, g.rho1_inf, g.l1
     ws[kn.BAND] = scenario.expect.settle_band
     ws[kn.FIRST_EXIT_K] = ws[kn.LAST_OUT_K] = -1.0
     ws[kn.FINAL_X] = ws[kn.FINAL_V] = ws[kn.FINAL_THETA] = math.nan
-    ws[kn.N_CHANGES], ws[kn.SCHEDULE] = len(schedule), offsets["schedule"]
+    ws[kn.N_CHANGES], ws[kn.SCHEDULE] = len(schedule), at
     for j, (k, (torque, fx, fz)) in enumerate(schedule):
-        ws[offsets["schedule"] + 4 * j : offsets["schedule"] + 4 * j + 4] = (k, torque, fx, fz)
-    ws[kn.CHASSIS], ws[kn.NBODY], ws[kn.XFRC] = chassis, nbody, offsets["xfrc"]
-    ws[kn.QACC], ws[kn.NV] = offsets["qacc"], nv
-    ws[kn.STATE], ws[kn.S4] = offsets["state"], offsets["s4"]
+        ws[at + 4 * j : at + 4 * j + 4] = (k, torque, fx, fz)
+    ws[kn.SENSED_K] = ws[kn.ESTIMATED_K] = -1.0
+    ws[kn.M_H] = scenario.control_period
+    ws[kn.M_X0], ws[kn.M_THETA0] = scenario.initial.x, scenario.initial.theta
+    ws[kn.M_LAST_K] = ws[kn.M_V_LAST_OUT_K] = -1.0
+
+
+def _law_slots(ws: np.ndarray, law: CompiledLaw, offsets: dict[str, int]) -> None:
+    """The law's regions: its memory, its parameters, its internal signals (NaN until it
+    writes them), and which of them has its sign changes counted."""
+    n_mem, n_par, n_out = len(law.memory), len(law.params), len(law.internal_names)
     ws[kn.MEM], ws[kn.N_MEM] = offsets["mem"], n_mem
     ws[offsets["mem"] : offsets["mem"] + n_mem] = law.memory
     ws[kn.PAR], ws[kn.N_PAR] = offsets["par"], n_par
@@ -196,7 +177,13 @@ def build(
         if law.sign_changes_of in law.internal_names
         else -1
     )
-    ws[kn.ROWS], ws[kn.ROW_CAP] = offsets["rows"], row_capacity
+    ws[kn.TRACKS] = 1.0 if law.tracks_reference else 0.0
+
+
+def _stage_slots(ws: np.ndarray, pipeline: Pipeline, offsets: dict[str, int]) -> None:
+    """Each stage's five slots and its region's initial contents; the logged signals' region
+    (NaN until written), each stage's signals one after the other in it."""
+    n_sig = len(pipeline.signals)
     ws[kn.SIG], ws[kn.N_SIG] = offsets["sig"], n_sig
     ws[offsets["sig"] : offsets["sig"] + n_sig] = math.nan
     at = offsets["sig"]
@@ -207,20 +194,6 @@ def build(
         ws[region : region + len(stage.data)] = stage.data
         ws[base + kn.SIGNALS], ws[base + kn.N_SIGNALS] = at, len(stage.signals)
         at += len(stage.signals)
-    ws[kn.SENSED_K] = ws[kn.ESTIMATED_K] = -1.0
-    ws[kn.M_H] = scenario.control_period
-    ws[kn.TRACKS] = 1.0 if law.tracks_reference else 0.0
-    ws[kn.M_X0], ws[kn.M_THETA0] = scenario.initial.x, scenario.initial.theta
-    ws[kn.M_LAST_K] = ws[kn.M_V_LAST_OUT_K] = -1.0
-    if pipeline.sensing.kind != 0:
-        if data is None:
-            raise ValueError("sensing is on: workspace.build needs the run's MjData")
-        ws[kn.SENSORDATA], ws[kn.N_SENSORDATA] = data.sensordata.ctypes.data, data.sensordata.size
-    if pipeline.actuation.kind != 0:
-        from segway_mj.actuation.stage import check_model
-
-        check_model(data)
-    return ws
 
 
 def view(ws: np.ndarray, offset_slot: int, size_slot: int) -> np.ndarray:

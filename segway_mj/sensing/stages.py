@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from segway_mj.native.workspace import Stage
+from segway_mj.pipeline.stage import Stage
 from segway_mj.scenario import Scenario, SensorChannel
 from segway_mj.sensing import estimators as es
 from segway_mj.sensing import sensors as ss

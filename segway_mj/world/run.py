@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from segway_mj.controllers.base import CompiledLaw
 from segway_mj.dynamics import PlantParams
-from segway_mj.native.kernel import FALL_ANGLE, TORQUE_DIVERGED
+from segway_mj.pipeline.limits import FALL_ANGLE, TORQUE_DIVERGED
 from segway_mj.world.options import Heading, WorldOptions
 from segway_mj.world.plant3d import Segway3D
 from segway_mj.world.state import (
@@ -115,7 +116,6 @@ def run_3d(
     seg = segway or Segway3D(params, w, timestep=timestep)
     ini = initial or Initial3D()
     seg.reset(theta=ini.theta, theta_dot=ini.theta_dot, x=ini.x, v=ini.v, yaw=ini.yaw)
-    m, d = seg.model, seg.data
     hp = heading_params(heading.kp, heading.kd, ini.yaw, heading.turns) if heading else None
     mem = law.memory.copy() if law else np.zeros(0)
     par = law.params if law else np.zeros(0)
@@ -128,11 +128,7 @@ def run_3d(
     status, rows = "completed", periods
     for k in range(periods):
         t = k * control_period
-        while changes and changes[0].t <= t + 0.5 * timestep:
-            seg.set_rider_mass(changes.pop(0).mass)
-        if not dropped and w.payload is not None and w.payload.drop_time <= t + 0.5 * timestep:
-            seg.release_payload()
-            dropped = True
+        dropped = _scripted_edits(seg, w, changes, dropped, t + 0.5 * timestep)
         st = seg.state()
         if not (abs(st[THETA]) < FALL_ANGLE and abs(st[ROLL]) < FALL_ANGLE):
             status, rows = "fell", k
@@ -145,35 +141,59 @@ def run_3d(
         tau_d = float(heading_torque(t, st[YAW], st[YAW_RATE], hp)) if hp is not None else 0.0
         split_torque(tau, tau_d, wheels)
         seg.set_torques(wheels[0], wheels[1])
-        row = log[k]
-        row[0] = t
-        row[1 : 1 + len(STATE_NAMES)] = st
-        i = 1 + len(STATE_NAMES)
-        row[i : i + 6] = (
-            d.qpos[seg.index[0]],
-            d.qpos[seg.index[0] + 1],
-            tau,
-            tau_d,
-            wheels[0],
-            wheels[1],
-        )
-        row[i + 12 : i + 15] = (seg.rider_mass(), seg.total_mass(), seg.rider_lean())
-        for j in range(hold):
-            tj = t + j * timestep
-            if w.lean is not None:
-                seg.set_lean(w.lean.angle(tj))
-            if w.pushes:
-                seg.set_pushes(w.pushes, tj)
-            mujoco.mj_step(m, d)
-            if j == 0:  # the contact of the state this row holds
-                left, right = seg.wheel_contacts()
-                row[i + 6 : i + 12] = (
-                    left.normal,
-                    right.normal,
-                    left.slip,
-                    right.slip,
-                    float(left.in_contact),
-                    float(right.in_contact),
-                )
+        _fill_row(log[k], seg, t, st, (tau, tau_d, wheels[0], wheels[1]))
+        _hold(seg, w, log[k], t, hold, timestep)
     cols = log[:rows].T
     return Run3D({name: cols[n].copy() for n, name in enumerate(LOG_FIELDS)}, status, mem)
+
+
+def _scripted_edits(
+    seg: Segway3D, w: WorldOptions, changes: list[Any], dropped: bool, until: float
+) -> bool:
+    """Make the rider changes and the payload's drop due by ``until``; whether the payload
+    is dropped (or there is none to drop) now."""
+    while changes and changes[0].t <= until:
+        seg.set_rider_mass(changes.pop(0).mass)
+    if not dropped and w.payload is not None and w.payload.drop_time <= until:
+        seg.release_payload()
+        dropped = True
+    return dropped
+
+
+def _fill_row(
+    row: np.ndarray, seg: Segway3D, t: float, st: np.ndarray, torques: tuple[float, ...]
+) -> None:
+    """A log row's time, state, position, torques (common, differential, left, right) and
+    rider; its contact columns are filled during the period's first step."""
+    d = seg.data
+    row[0] = t
+    row[1 : 1 + len(STATE_NAMES)] = st
+    i = 1 + len(STATE_NAMES)
+    row[i : i + 6] = (d.qpos[seg.index[0]], d.qpos[seg.index[0] + 1], *torques)
+    row[i + 12 : i + 15] = (seg.rider_mass(), seg.total_mass(), seg.rider_lean())
+
+
+def _hold(
+    seg: Segway3D, w: WorldOptions, row: np.ndarray, t: float, hold: int, timestep: float
+) -> None:
+    """The control period's physics steps, the torque held, the lean and pushes set at each;
+    the contact of the row's state read after the first."""
+    m, d = seg.model, seg.data
+    i = 1 + len(STATE_NAMES)
+    for j in range(hold):
+        tj = t + j * timestep
+        if w.lean is not None:
+            seg.set_lean(w.lean.angle(tj))
+        if w.pushes:
+            seg.set_pushes(w.pushes, tj)
+        mujoco.mj_step(m, d)
+        if j == 0:  # the contact of the state this row holds
+            left, right = seg.wheel_contacts()
+            row[i + 6 : i + 12] = (
+                left.normal,
+                right.normal,
+                left.slip,
+                right.slip,
+                float(left.in_contact),
+                float(right.in_contact),
+            )

@@ -20,11 +20,12 @@ import numpy as np
 from numba import carray, njit
 
 from segway_mj.actuation import motor as dc
-from segway_mj.native.mjapi import CTRL, QPOS, QVEL, TIME, as_ptr, mj_getState, mj_setState
+from segway_mj.pipeline import slots as sl
+from segway_mj.pipeline.mjapi import CTRL, QPOS, QVEL, TIME, as_ptr, mj_getState, mj_setState
+from segway_mj.pipeline.stage import Stage
 from segway_mj.world import state as ws3
 
 if TYPE_CHECKING:
-    from segway_mj.native.workspace import Stage
     from segway_mj.scenario import Scenario
     from segway_mj.world.plant3d import Segway3D
 
@@ -89,8 +90,6 @@ def signal_names() -> tuple[tuple[str, ...], tuple[str, ...]]:
 def world_stage(scenario: Scenario, seg: Segway3D | None = None) -> Stage:
     """The plant stage of a 3D ``scenario`` on the run's model ``seg`` (None: names only,
     for a sink that needs to know the signals before the run)."""
-    from segway_mj.native.workspace import Stage
-
     names, units = signal_names()
     if seg is None:
         return Stage(kind=PLANT3D, signals=names, units=units)
@@ -325,11 +324,9 @@ def model_edits(scenario: Scenario, seg: Segway3D, ws: np.ndarray) -> list[tuple
     stepping off or on, the payload's drop. Each takes effect at the first control step
     at or after its time (as :func:`segway_mj.world.run.run_3d`); the run's driver stops the
     compiled loop there and makes it (the model is this run's own copy)."""
-    from segway_mj.native import kernel as kn
-
     opts = scenario.world.options
     hold, period = scenario.hold, scenario.control_period
-    region = int(ws[kn.PLANT + kn.REGION])
+    region = int(ws[sl.PLANT + sl.REGION])
 
     def at(t: float) -> int:
         return math.ceil(t / period - 1e-9) * hold
