@@ -56,7 +56,7 @@ def _compiled_code_cached() -> None:
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
-    """The property tests' figures (README, "Reliability"), whatever -s says."""
+    """The property tests' figures (docs/reliability.md), whatever -s says."""
     import reliability
 
     if not reliability.TALLY:

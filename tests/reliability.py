@@ -1,9 +1,9 @@
-"""What the property tests share: the tallies the README cites, output validity, sockets,
+"""What the property tests share: the tallies docs/reliability.md cites, output validity, sockets,
 small filesystems and the command line run in-process or as a real process.
 
 The tallies (cases fuzzed, signals sent, faults injected, outputs checked and lost) are
 printed at the end of every pytest session (``conftest.py``) and kept in pytest's cache
-(``.pytest_cache/v/segway-mj/reliability``), so a full run gives the README's figures.
+(``.pytest_cache/v/segway-mj/reliability``), so a full run gives the figures of docs/reliability.md.
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ def law(g, t, x1, x2, wheel_rate, mu, zeta, *, h=0.001, step=ppc_step):
 
 
 def reference_ppc(g: PPCGains, t, x1, x2, wheel_rate, mu, zeta):
-    """The law of README "The controller" typed straight from the page, in the paper's forms."""
+    """The law of docs/laws.md ("The controller") typed from the page, in the paper's forms."""
     rho1 = (g.rho1_0 - g.rho1_inf) * math.exp(-g.l1 * t) + g.rho1_inf
     rho2 = (g.rho2_0 - g.rho2_inf) * math.exp(-g.l2 * t) + g.rho2_inf
     z1 = x1 / rho1

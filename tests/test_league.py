@@ -200,12 +200,12 @@ def test_shipped_suites_load():
         assert len(suite.runs) >= 7
 
 
-def test_the_readme_league_table_is_current():
+def test_the_docs_league_table_is_current():
     on_the_lock()
     suite = league.load_suite("paper")
     rows, _ = league.run_league(league.jobs(suite, league.parse_entrants(",".join(league.LAWS))))
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert league.markdown(suite, rows) in readme, "run: python tools/refresh_docs.py"
+    page = (ROOT / "docs" / "league.md").read_text(encoding="utf-8")
+    assert league.markdown(suite, rows) in page, "run: python tools/refresh_docs.py --tables"
 
 
 def test_the_region_of_attraction_is_mirror_symmetric_and_shrinks_with_a_weak_motor():

@@ -1,4 +1,6 @@
-"""The README's promises hold: its commands, its example controller, its error lines."""
+"""The README's and the docs' promises hold: the README's commands, the example
+controllers of docs/laws.md, the error lines of docs/commands.md, the scenario table of
+docs/scenarios.md; the README stays a front page."""
 
 from __future__ import annotations
 
@@ -14,8 +16,13 @@ ROOT = Path(__file__).resolve().parent.parent
 README = (ROOT / "README.md").read_text(encoding="utf-8")
 
 
-def code_blocks(lang: str) -> list[str]:
-    return re.findall(rf"```{lang}\n(.*?)```", README, flags=re.S)
+def page(name: str) -> str:
+    """The text of docs/NAME."""
+    return (ROOT / "docs" / name).read_text(encoding="utf-8")
+
+
+def code_blocks(lang: str, text: str = README) -> list[str]:
+    return re.findall(rf"```{lang}\n(.*?)```", text, flags=re.S)
 
 
 def test_first_screen_has_install_run_and_test_commands():
@@ -27,8 +34,16 @@ def test_first_screen_has_install_run_and_test_commands():
     assert ci.strip().splitlines()[-1] == first[1].strip()  # CI runs exactly that command
 
 
+def test_the_readme_is_a_front_page_with_both_commands_on_its_first_screen():
+    lines = README.splitlines()
+    assert len(lines) <= 300, f"README.md has {len(lines)} lines: move text into docs/"
+    screen = "\n".join(lines[:40])
+    first = code_blocks("bash")[:2]
+    assert f"```bash\n{first[0]}```" in screen and f"```bash\n{first[1]}```" in screen
+
+
 def test_the_pd_example_runs_through_a_scenario(tmp_path, monkeypatch, capsys):
-    source = next(b for b in code_blocks("python") if "class PD" in b)
+    source = next(b for b in code_blocks("python", page("laws.md")) if "class PD" in b)
     (tmp_path / "my_pd.py").write_text(source, encoding="utf-8")
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -55,7 +70,7 @@ def test_the_pd_example_runs_through_a_scenario(tmp_path, monkeypatch, capsys):
     re.findall(
         r"\$ (segway-mj run paper-fig2 --set [^\n]+)\n"
         r"(segway-mj: error: [^\n]+)",
-        README,
+        page("commands.md"),
     ),
 )
 def test_documented_error_lines_are_what_the_cli_prints(example, capsys):
@@ -68,11 +83,14 @@ def test_the_scenario_table_is_current():
     from segway_mj.report import scenario_table
 
     on_the_lock()
-    assert scenario_table() in README, "run: python tools/scenario_table.py, paste into README.md"
+    assert scenario_table() in page("scenarios.md"), (
+        "run: python tools/refresh_docs.py --tables (or tools/scenario_table.py, paste into "
+        "docs/scenarios.md)"
+    )
 
 
 def test_the_compiled_pd_example_runs_natively_like_its_python_twin(tmp_path, monkeypatch):
-    """The README's compiled PD: the same run as the Python PD, bit for bit, on every hook;
+    """The compiled PD of docs/laws.md: the same run as the Python PD, bit for bit, on every hook;
     in a sweep it runs on threads (no process pool) and gives the single runs' rows."""
     import numpy as np
 
@@ -81,7 +99,7 @@ def test_the_compiled_pd_example_runs_natively_like_its_python_twin(tmp_path, mo
     from segway_mj.sim import STATE_FIELDS, simulate
     from segway_mj.studies import sweep as sweep_mod
 
-    python_pd, fast_pd = (b for b in code_blocks("python") if "class PD" in b)
+    python_pd, fast_pd = (b for b in code_blocks("python", page("laws.md")) if "class PD" in b)
     (tmp_path / "my_pd.py").write_text(python_pd, encoding="utf-8")
     (tmp_path / "my_fast_pd.py").write_text(fast_pd, encoding="utf-8")
     monkeypatch.chdir(tmp_path)

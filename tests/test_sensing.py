@@ -322,13 +322,15 @@ def test_bad_sensing_keys_are_one_clear_line_with_exit_2(assignment, key, rule, 
     assert len(err) == 1 and err[0].startswith(f"segway-mj: error: --set: {key}: {rule}"), err
 
 
-def test_the_readme_estimator_example_runs(tmp_path, monkeypatch, capsys):
+def test_the_docs_estimator_example_runs(tmp_path, monkeypatch, capsys):
     from pathlib import Path
 
     from segway_mj.cli import main
 
-    readme = (Path(__file__).resolve().parent.parent / "README.md").read_text(encoding="utf-8")
-    source = next(b for b in readme.split("```python\n")[1:] if "class Tilt" in b)
+    docs = (Path(__file__).resolve().parent.parent / "docs" / "sensing.md").read_text(
+        encoding="utf-8"
+    )
+    source = next(b for b in docs.split("```python\n")[1:] if "class Tilt" in b)
     (tmp_path / "my_tilt.py").write_text(source.split("```")[0], encoding="utf-8")
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))

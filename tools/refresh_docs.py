@@ -1,9 +1,9 @@
-"""Regenerate what the README and docs/ quote from runs: python tools/refresh_docs.py [--tables]
+"""Regenerate what docs/ quotes from runs: python tools/refresh_docs.py [--tables]
 
-The scenario table and the league table of the `paper` suite in README.md (tests check
-both are current), the `real-world` suite's table of every law on every scenario, and
-docs/reproduction.md with docs/figures/ (segway-mj figures --report); ``--tables``: the
-README's tables only.
+The scenario table of docs/scenarios.md and the league table of the `paper` suite in
+docs/league.md (tests check both are current), the `real-world` suite's table of every law
+on every scenario in docs/world.md, and docs/reproduction.md with docs/figures/ (segway-mj
+figures --report); ``--tables``: the pages' tables only.
 """
 
 import sys
@@ -16,16 +16,28 @@ from segway_mj.cli import main  # noqa: E402
 from segway_mj.report import scenario_table  # noqa: E402
 from segway_mj.studies import league  # noqa: E402
 
-readme = ROOT / "README.md"
-text = readme.read_text(encoding="utf-8")
+DOCS = ROOT / "docs"
+
+
+def replace_between(page: str, start_text: str, end_text: str, new: str) -> None:
+    """Replace what docs/PAGE holds after ``start_text`` up to ``end_text`` with ``new``."""
+    path = DOCS / page
+    text = path.read_text(encoding="utf-8")
+    start = text.index(start_text) + len(start_text)
+    end = text.index(end_text, start)
+    path.write_text(text[:start] + new + text[end:], encoding="utf-8")
+
+
+# the scenario table: from its header row to the blank line after it
+text = (DOCS / "scenarios.md").read_text(encoding="utf-8")
 start = text.index("| scenario | tags | what | PPC | LQR |")
 end = text.index("\n\n", start)
 text = text[:start] + scenario_table().rstrip("\n") + text[end:]
+(DOCS / "scenarios.md").write_text(text, encoding="utf-8")
 suite = league.load_suite("paper")
 rows, _ = league.run_league(league.jobs(suite, league.parse_entrants(",".join(league.LAWS))))
-start = text.index("<!-- league:paper -->") + len("<!-- league:paper -->")
-end = text.index("<!-- /league -->")
-text = text[:start] + "\n" + league.markdown(suite, rows) + text[end:]
+replace_between("league.md", "<!-- league:paper -->", "<!-- /league -->",
+                "\n" + league.markdown(suite, rows))  # fmt: skip
 
 LABELS = {"ppc": "PPC", "ppc_outer": "ppc_outer", "lqr": "LQR", "lqi": "LQI", "pid": "PID",
           "smc": "SMC", "hinf": "H∞", "mpc": "MPC", "mrac": "MRAC"}  # fmt: skip
@@ -51,10 +63,8 @@ lines.append("|---|" + "---|" * len(order))
 for run in world.runs:
     name = run.label
     lines.append(f"| `{name}` | " + " | ".join(cell(by[name, c]) for c in order) + " |")
-start = text.index("<!-- league:real-world -->") + len("<!-- league:real-world -->")
-end = text.index("<!-- /league:real-world -->")
-text = text[:start] + "\n" + "\n".join(lines) + "\n" + text[end:]
-readme.write_text(text, encoding="utf-8")
+replace_between("world.md", "<!-- league:real-world -->", "<!-- /league:real-world -->",
+                "\n" + "\n".join(lines) + "\n")  # fmt: skip
 if "--tables" in sys.argv[1:]:
     sys.exit(0)
 sys.exit(

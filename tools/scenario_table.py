@@ -1,4 +1,4 @@
-"""Print the README's scenario table, computed from fresh runs: python tools/scenario_table.py"""
+"""Print the scenario table of docs/scenarios.md, from fresh runs: python tools/scenario_table.py"""
 
 from segway_mj.report import scenario_table
 
