@@ -6,7 +6,8 @@ The lock (``requirements.lock``) is what this interpreter has installed; the low
 the same lock with MuJoCo at the range's floor (pyproject's ``mujoco>=...``), installed into
 ``--lower-venv`` (made on first use, with ``pip install -c``). Each column is one
 ``segway-mj check`` of every scenario (their ensembles included) in that environment. The
-script exits 1 if a verdict differs between the two.
+script exits 1 if a verdict differs between the two. Its table is the one between the
+``<!-- engine-matrix -->`` markers of docs/versions.md.
 """
 
 from __future__ import annotations
