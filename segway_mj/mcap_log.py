@@ -31,7 +31,7 @@ from segway_mj.sim import STATE_FIELDS, STATE_UNITS, Event
 from segway_mj.versions import versions
 
 if TYPE_CHECKING:
-    from segway_mj.world.draw import Drawing
+    from segway_mj.logs.draw import Drawing
 
 STATE_TOPIC = "/segway/state"
 TF_TOPIC = "/tf"
@@ -209,7 +209,7 @@ def scene_update3d(drawing: Drawing, *, held: bool) -> bytes:
     and, if ``held``, the payload where it waits for its drop."""
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-    from segway_mj.world.draw import BODIES
+    from segway_mj.logs.draw import BODIES
 
     update = SceneUpdate()
     for body in BODIES:
@@ -449,7 +449,7 @@ class _WorldFrames:
 
 def chassis_xyzw(block: dict[str, np.ndarray], rows: np.ndarray) -> np.ndarray:
     """The chassis' orientation at ``rows`` of a 3D block, xyzw (n, 4)."""
-    from segway_mj.world.draw import chassis_quaternion
+    from segway_mj.logs.draw import chassis_quaternion
 
     return chassis_quaternion(block["yaw"][rows], block["theta"][rows], block["roll"][rows])
 
@@ -902,7 +902,7 @@ class McapSink:
         # Geometry for Foxglove's 3D panel, as compiled for this scenario's plant.
         frames: _PlanarFrames | _WorldFrames
         if scenario.world.is3d:
-            from segway_mj.world.draw import drawing
+            from segway_mj.logs.draw import drawing
 
             shapes = drawing(scenario)
             payload = scenario.world.options.payload

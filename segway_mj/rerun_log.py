@@ -398,7 +398,7 @@ class RerunSink:
         # Drawn to the compiled model's dimensions, overrides included.
         self.world = scenario.world
         if self.world.is3d:
-            from segway_mj.world.draw import parts3d
+            from segway_mj.logs.draw import parts3d
 
             self.parts = parts3d(scenario)
         else:
@@ -659,7 +659,7 @@ class RerunSink:
                 translation=np.column_stack([b["pos_x"], b["pos_y"], zeros])
             ),
         )
-        from segway_mj.world.draw import RIDER_HINGE, chassis_quaternion
+        from segway_mj.logs.draw import RIDER_HINGE, chassis_quaternion
 
         xyzw = chassis_quaternion(b["yaw"], b["theta"], b["roll"])
         rec.send_columns(
@@ -688,7 +688,7 @@ class RerunSink:
 
     def _log_terrain(self, rec: Any, scenario: Scenario) -> None:
         """The 3D model's ground: patches, steps, the slope, the bumps' height field."""
-        from segway_mj.world.draw import terrain
+        from segway_mj.logs.draw import terrain
 
         ground = terrain(scenario)
         for name, centre, half, quat, rgba in ground.boxes:
