@@ -64,7 +64,7 @@ def output_problem(path: Path) -> str | None:
         if suffix == ".partial":
             return "a partial file left behind"
         if suffix == ".mcap":
-            from segway_mj.mcap_log import read_log
+            from segway_mj.logs.mcap.read import read_log
 
             _, meta = read_log(path)
             if "recovered" in meta:  # a recover output: finished, read back as any log

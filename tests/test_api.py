@@ -12,7 +12,7 @@ import pytest
 import segway_mj
 from segway_mj import api
 from segway_mj.cli import main
-from segway_mj.mcap_log import read_log
+from segway_mj.logs.mcap.read import read_log
 from segway_mj.scenario import ScenarioError
 from segway_mj.sim import STATE_FIELDS
 

@@ -313,7 +313,7 @@ def test_a_misbehaving_controller_is_one_line_exit_2(
     out: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from segway_mj.mcap_log import read_log
+    from segway_mj.logs.mcap.read import read_log
 
     code = cli("run", "paper-fig6a", "--controller", f"{bad_controllers}:{name}", "--out", out)
     assert code == 2
@@ -335,7 +335,7 @@ def test_a_misbehaving_controller_is_one_line_exit_2(
 def test_odd_but_valid_controllers_run(
     name: str, bad_controllers: Path, out: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from segway_mj.mcap_log import read_log
+    from segway_mj.logs.mcap.read import read_log
 
     assert cli("run", "paper-fig6a", "--controller", f"{bad_controllers}:{name}", "--out", out) == 0
     (log,) = out.iterdir()
@@ -491,7 +491,7 @@ def test_the_log_records_every_verdict_and_the_event_behind_it(tmp_path: Path) -
     """LQR leaves the tight envelope: the MCAP's run record has that event and the verdict."""
     import json
 
-    from segway_mj.mcap_log import read_log
+    from segway_mj.logs.mcap.read import read_log
 
     log = tmp_path / "lqr.mcap"
     assert cli("run", "tight-envelope-lqr", "--mcap", log) == 1

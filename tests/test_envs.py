@@ -13,7 +13,7 @@ import segway_mj.envs
 import segway_mj.envs.vector
 from segway_mj.cli import main
 from segway_mj.envs.segway import SegwayEnv
-from segway_mj.mcap_log import read_log, read_signals
+from segway_mj.logs.mcap.read import read_log, read_signals
 
 
 def pd_actions(env: SegwayEnv, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:

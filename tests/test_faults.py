@@ -35,7 +35,7 @@ from reliability import (
     tmpfs,
 )
 
-from segway_mj.mcap_log import read_log
+from segway_mj.logs.mcap.read import read_log
 
 # A feather of a Segway (every mass and inertia at its smallest) given a 1 kN·m pitch pulse:
 # an acceleration of 1e9 rad/s² in the first step of the pulse, on every MuJoCo release.
@@ -126,7 +126,7 @@ def test_a_blow_up_ends_the_run_at_its_step_with_a_named_verdict(
 
 def test_after_a_blow_up_the_final_state_is_the_last_physical_row(work: Path) -> None:
     from segway_mj import scenario
-    from segway_mj.mcap_log import McapSink
+    from segway_mj.logs.mcap.sink import McapSink
     from segway_mj.sim import simulate
 
     tally("faults injected")

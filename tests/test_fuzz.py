@@ -297,7 +297,7 @@ base = "short.toml"
 
 @pytest.fixture(scope="module")
 def good_log(tmp_path_factory: pytest.TempPathFactory) -> bytes:
-    from segway_mj.mcap_log import McapSink
+    from segway_mj.logs.mcap.sink import McapSink
     from segway_mj.sim import simulate
 
     path = tmp_path_factory.mktemp("log") / "good.mcap"

@@ -10,7 +10,9 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
 from segway_mj import scenario
-from segway_mj.mcap_log import STATE_TOPIC, McapSink, encode_rows, read_log, state_descriptor_set
+from segway_mj.logs.mcap.read import read_log
+from segway_mj.logs.mcap.schema import STATE_TOPIC, encode_rows, state_descriptor_set
+from segway_mj.logs.mcap.sink import McapSink
 from segway_mj.sim import STATE_FIELDS, simulate
 
 
@@ -180,9 +182,10 @@ def test_writer_finishes_the_file_when_the_simulation_is_killed(tmp_path):
 KEPT_WRITER = """
 import os, signal, sys, time
 from pathlib import Path
-from segway_mj import mcap_log, scenario
+from segway_mj import scenario
 from segway_mj.controllers import PPC
-from segway_mj.mcap_log import McapSink
+from segway_mj.logs.mcap import writer
+from segway_mj.logs.mcap.sink import McapSink
 from segway_mj.sim import simulate
 
 def children():
@@ -203,7 +206,7 @@ class Kill(PPC):
             os.kill(os.getpid(), signal.SIGKILL)
         return super().__call__(t, *state)
 
-mcap_log.IDLE_WRITER_S = float(sys.argv[1])
+writer.IDLE_WRITER_S = float(sys.argv[1])
 sc = scenario.load("paper-fig2", ["duration_s=2"])
 simulate(sc, sinks=[McapSink("first.mcap")])
 print(*children(), flush=True)
@@ -280,7 +283,7 @@ def test_a_kept_writer_process_ends_with_its_process(tmp_path):
     script = (
         "import os\n"
         "from segway_mj import scenario\n"
-        "from segway_mj.mcap_log import McapSink\n"
+        "from segway_mj.logs.mcap.sink import McapSink\n"
         "from segway_mj.sim import simulate\n"
         "simulate(scenario.load('paper-fig2', ['duration_s=1']), sinks=[McapSink('a.mcap')])\n"
         "kids = [p.name for p in __import__('pathlib').Path('/proc').iterdir() if p.name.isdigit()"

@@ -18,7 +18,8 @@ from scipy.spatial.transform import Rotation
 
 from segway_mj import scenario
 from segway_mj.cli import main
-from segway_mj.mcap_log import SCENE_TOPIC, TF_TOPIC, read_log, read_signals
+from segway_mj.logs.mcap.read import read_log, read_signals
+from segway_mj.logs.mcap.schema import SCENE_TOPIC, TF_TOPIC
 from segway_mj.sim import make_controller
 from segway_mj.world.model import load_model3d
 from segway_mj.world.plant3d import Segway3D
@@ -281,7 +282,7 @@ def test_the_drawn_payload_is_where_the_simulation_puts_it(terrain: Path) -> Non
 def test_the_mesh_encoder_matches_protobuf() -> None:
     from foxglove_schemas_protobuf.TriangleListPrimitive_pb2 import TriangleListPrimitive
 
-    from segway_mj.mcap_log import _indices_field, _points_field
+    from segway_mj.logs.mcap.scene import _indices_field, _points_field
 
     vertices = np.array([[0.0, -0.0, 1.5], [np.pi, -1e300, 5e-324], [2.0, 0.0, -3.25]])
     triangles = np.array([[0, 1, 2], [2, 2**31, 2**32 - 1]], dtype=np.uint32)

@@ -80,7 +80,7 @@ def fifo(tmp_path: Path) -> Path:
 def broken_log(tmp_path: Path) -> Path:
     """A real MCAP log cut short, as a killed writer leaves it."""
     from segway_mj import scenario
-    from segway_mj.mcap_log import McapSink
+    from segway_mj.logs.mcap.sink import McapSink
     from segway_mj.sim import simulate
 
     whole = tmp_path / "whole.mcap"
@@ -174,7 +174,7 @@ def test_recover_refuses_a_fifo_or_a_directory(
 def test_recover_replaces_an_existing_regular_file(
     broken_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from segway_mj.mcap_log import read_log
+    from segway_mj.logs.mcap.read import read_log
 
     target = tmp_path / "fixed.mcap"
     target.write_bytes(b"an older file")

@@ -25,7 +25,8 @@ from reliability import popen
 from rerun.chunk import RrdReader
 
 from segway_mj.cli import main
-from segway_mj.mcap_log import STATE_TOPIC, TF_TOPIC, read_log, recover
+from segway_mj.logs.mcap.read import read_log, recover
+from segway_mj.logs.mcap.schema import STATE_TOPIC, TF_TOPIC
 from segway_mj.rerun_log import reachable, viewer_binary
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -209,7 +210,7 @@ def test_a_killed_writer_is_recovered_up_to_its_last_flushed_chunk(tmp_path: Pat
         import os, signal
         from segway_mj import scenario
         from segway_mj.controllers import PPC
-        from segway_mj.mcap_log import McapSink
+        from segway_mj.logs.mcap.sink import McapSink
         from segway_mj.sim import simulate
 
         class Kill(PPC):

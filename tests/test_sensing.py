@@ -11,7 +11,8 @@ import pytest
 from segway_mj import scenario
 from segway_mj.batch import run_one, simulate_batch
 from segway_mj.evaluate import judge
-from segway_mj.mcap_log import McapSink, read_signals
+from segway_mj.logs.mcap.read import read_signals
+from segway_mj.logs.mcap.sink import McapSink
 from segway_mj.plant import Plant, load_model
 from segway_mj.sensing import sensors as ss
 from segway_mj.sim import STATE_FIELDS, simulate

@@ -30,7 +30,7 @@ from reliability import (
     wait_for,
 )
 
-from segway_mj.mcap_log import read_log
+from segway_mj.logs.mcap.read import read_log
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN = [sys.executable, "-m", "segway_mj.cli", "run", "paper-fig2", "--set", "duration_s=36000"]
@@ -199,7 +199,7 @@ def test_a_signal_inside_a_garbage_collector_callback_still_stops(signum: int) -
 SIGNAL_AT_THE_END = """
 import os, signal, sys
 from segway_mj import scenario, signals
-from segway_mj.mcap_log import McapSink
+from segway_mj.logs.mcap.sink import McapSink
 from segway_mj.sim import simulate
 
 signals.install()

@@ -189,7 +189,7 @@ def test_a_stop_signal_at_a_random_moment(
         # Its work was done; a signal after main() returned meets the default action.
         assert got.code in (ref.code, -sig) and lines == [], why
     if name == "run" and got.code == 128 + sig and (work / "out" / "run.mcap").exists():
-        from segway_mj.mcap_log import read_log
+        from segway_mj.logs.mcap.read import read_log
 
         cols, meta = read_log(work / "out" / "run.mcap")
         # The run may have finished just before the signal (which then cut the summary):

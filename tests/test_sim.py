@@ -307,7 +307,8 @@ def test_a_wrench_past_the_physical_bound_is_refused_at_load(key: str, value: st
 
 def test_a_non_finite_torque_is_a_controller_error_with_the_log_finished(tmp_path):
     from segway_mj.controllers import PPC
-    from segway_mj.mcap_log import McapSink, read_log
+    from segway_mj.logs.mcap.read import read_log
+    from segway_mj.logs.mcap.sink import McapSink
 
     class NaNAt2(PPC):
         def __call__(self, t, *state):

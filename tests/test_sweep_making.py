@@ -15,7 +15,7 @@ import pytest
 
 from segway_mj import scenario
 from segway_mj.batch import RunSummary
-from segway_mj.mcap_log import _json
+from segway_mj.logs.mcap.schema import json_text
 from segway_mj.studies import sweep as sweep_mod
 
 
@@ -38,7 +38,7 @@ def reference(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
             d = sc.resolved()
         for key in ("name", "description", "tags", "source"):
             d.pop(key, None)
-        return hashlib.sha256(_json(d).encode()).hexdigest()[:16]
+        return hashlib.sha256(json_text(d).encode()).hexdigest()[:16]
 
     yield load, run_id
 

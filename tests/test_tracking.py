@@ -18,7 +18,7 @@ from segway_mj.cli import main
 from segway_mj.controllers import reference as rf
 from segway_mj.controllers.lqr import LQR
 from segway_mj.evaluate import judge
-from segway_mj.mcap_log import read_signals
+from segway_mj.logs.mcap.read import read_signals
 from segway_mj.native.workspace import NATIVE_METRICS
 from segway_mj.scenario import Expect
 from segway_mj.sim import simulate

@@ -11,7 +11,7 @@ import pytest
 from segway_mj import scenario
 from segway_mj.batch import simulate_batch
 from segway_mj.cli import main
-from segway_mj.mcap_log import read_log, read_signals
+from segway_mj.logs.mcap.read import read_log, read_signals
 from segway_mj.sim import STATE_FIELDS, make_controller, simulate
 from segway_mj.world.options import Heading
 from segway_mj.world.run import Initial3D, run_3d

@@ -38,7 +38,7 @@ import numpy as np
 
 from segway_mj import scenario as scenario_mod
 from segway_mj.cli import main as cli_main
-from segway_mj.mcap_log import McapSink
+from segway_mj.logs.mcap.sink import McapSink
 from segway_mj.native.mjapi import timers_off
 from segway_mj.plant import Plant
 from segway_mj.rerun_log import RerunSink
