@@ -27,7 +27,7 @@ from rerun.chunk import RrdReader
 from segway_mj.cli import main
 from segway_mj.logs.mcap.read import read_log, recover
 from segway_mj.logs.mcap.schema import STATE_TOPIC, TF_TOPIC
-from segway_mj.rerun_log import reachable, viewer_binary
+from segway_mj.logs.rerun.viewer import reachable, viewer_binary
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -344,7 +344,7 @@ def test_connect_streams_the_run_to_a_listening_viewer(tmp_path: Path) -> None:
     )
     try:
         url = f"rerun+http://127.0.0.1:{port}/proxy"
-        from segway_mj.rerun_log import reachable
+        from segway_mj.logs.rerun.viewer import reachable
 
         deadline = time.monotonic() + 30.0
         while not reachable(url):

@@ -39,9 +39,9 @@ import numpy as np
 from segway_mj import scenario as scenario_mod
 from segway_mj.cli import main as cli_main
 from segway_mj.logs.mcap.sink import McapSink
+from segway_mj.logs.rerun.sink import RerunSink
 from segway_mj.native.mjapi import timers_off
 from segway_mj.plant import Plant
-from segway_mj.rerun_log import RerunSink
 from segway_mj.sim import make_controller, simulate
 
 PD = textwrap.dedent("""
