@@ -1,0 +1,42 @@
+"""``segway-mj analyze``: a linear law's loop on a scenario's plant (poles, margins, Bode)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from segway_mj.cli.common import (
+    EXIT_OK,
+    Subparsers,
+    check_writable,
+    load,
+    need_matplotlib,
+    scenario_options,
+)
+
+
+def add_parser(sub: Subparsers) -> None:
+    """The ``analyze`` subcommand and its options."""
+    analyze = sub.add_parser(
+        "analyze",
+        help="a linear law's loop on a scenario's plant: poles, margins, Bode plot",
+    )
+    analyze.add_argument("scenario", metavar="NAME|FILE.toml")
+    scenario_options(analyze)
+    analyze.add_argument("--plot", type=Path, metavar="BODE.png", help="draw the loop's Bode plot")
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Print the loop's report; draw its Bode plot if asked."""
+    from segway_mj.studies import analysis
+
+    sc = load(args.scenario, args)
+    if args.plot is not None:
+        check_writable(args.plot, "--plot")
+        need_matplotlib("--plot", str(args.plot))
+    result = analysis.analyze(sc)
+    print(analysis.report(result, sc), end="")
+    if args.plot is not None:
+        analysis.bode(result, args.plot, f"{sc.controller.type} on {sc.name}: loop at the motor")
+        print(f"bode plot           {args.plot}")
+    return EXIT_OK

@@ -1,0 +1,115 @@
+"""``segway-mj tune``: a law's gains tuned with Optuna on a suite's league score, written as
+an overlay for ``--set-file`` and ``league --controllers``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from segway_mj.cli.common import EXIT_OK, Subparsers, check_writable, cluster
+from segway_mj.controllers.catalog import LAWS
+from segway_mj.scenario import ScenarioError
+
+
+def add_parser(sub: Subparsers) -> None:
+    """The ``tune`` subcommand and its options."""
+    tune = sub.add_parser(
+        "tune",
+        help="tune a law's gains with Optuna on a suite's league score; writes an overlay",
+    )
+    tune.add_argument("controller", metavar="|".join(LAWS))
+    tune.add_argument("--suite", default="paper", metavar="NAME|FILE.toml", help="default: paper")
+    tune.add_argument(
+        "--trials", type=int, required=True, metavar="N", help="finished trials the study holds"
+    )
+    tune.add_argument(
+        "--storage",
+        default="sqlite:///study.db",
+        metavar="URL",
+        help="Optuna storage: an SQLAlchemy URL (default sqlite:///study.db); an existing "
+        "study is resumed",
+    )
+    tune.add_argument("--study", metavar="NAME", help="study name (default CONTROLLER-SUITE)")
+    tune.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe")
+    tune.add_argument("--seed", type=int, default=0)
+    tune.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        metavar="TUNED.toml",
+        help="the best gains as an overlay for --set-file and league (default: "
+        "tuned-CONTROLLER.toml)",
+    )
+    tune.add_argument("--workers", type=int, default=0, metavar="N", help="default: one per core")
+    tune.add_argument(
+        "--cluster",
+        metavar="tcp://HOST:PORT",
+        help="run each trial's runs on a Dask distributed scheduler (trials stay in order)",
+    )
+
+
+def handle(args: argparse.Namespace) -> int:
+    """Check every input, then run the study and write the best gains."""
+    from segway_mj.studies import league as league_mod
+    from segway_mj.studies import sweep as sweep_mod
+    from segway_mj.studies import tune as tune_mod
+
+    tune_mod.check_controller(args.controller)
+    if args.trials < 1:
+        raise ScenarioError("--trials", str(args.trials), "must be >= 1")
+    if args.workers < 0:
+        raise ScenarioError("--workers", str(args.workers), "must be >= 0")
+    if args.cluster is not None:
+        sweep_mod.check_cluster_address(args.cluster)
+    suite = league_mod.load_suite(args.suite)
+    output = args.output or Path(f"tuned-{args.controller}.toml")
+    check_writable(output, "-o")
+    with cluster(args.cluster) as client:  # reached before the study's database is made
+        return _tuned(args, suite, output, _storage(args.storage), client)
+
+
+def _storage(url: str) -> str:
+    """A storage URL the study can open; an SQLite file must be a regular file or absent."""
+    if url.startswith("sqlite:///"):
+        check_writable(Path(url.removeprefix("sqlite:///")), "--storage")
+    import optuna
+
+    try:
+        optuna.storages.RDBStorage(url)
+    except Exception as exc:  # SQLAlchemy's many errors for a URL it cannot use
+        raise ScenarioError("--storage", url, f"cannot open a study database ({exc})") from None
+    return url
+
+
+def _tuned(args: argparse.Namespace, suite: Any, output: Path, storage: str, client: Any) -> int:
+    """Run the study on ``storage``, write its best gains to ``output``, print them."""
+    from segway_mj.studies import tune as tune_mod
+
+    def progress(number: int, value: float, best: float) -> None:
+        shown = "infeasible (left rho1)" if value == tune_mod.INFEASIBLE else f"{value:.3f}"
+        print(f"trial {number:4d}  score {shown:>22s}  best {best:.3f}", file=sys.stderr)
+
+    outcome = tune_mod.run(
+        args.controller,
+        suite,
+        trials=args.trials,
+        storage=storage,
+        study_name=args.study,
+        sampler=args.sampler,
+        seed=args.seed,
+        workers=args.workers,
+        on_trial=progress,
+        client=client,
+    )
+    tune_mod.write_overlay(output, args.controller, outcome, suite)
+    print(
+        f"study             {outcome.study_name} in {storage} ({outcome.trials} trials, "
+        f"{outcome.ran} run now)"
+    )
+    print(f"best score        {outcome.best_score:.3f} (defaults {outcome.default_score:.3f})")
+    for k, v in outcome.best_params.items():
+        print(f"  {k:16s}{v:.6g}")
+    print(f"overlay           {output} (use: --set-file {output}, or in league --controllers)")
+    return EXIT_OK
