@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from segway_mj.cli.main import main
+from segway_mj.cli.app import main
 
 if __name__ == "__main__":
     sys.exit(main())
