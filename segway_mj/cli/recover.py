@@ -19,7 +19,7 @@ def add_parser(sub: Subparsers) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     """Copy every whole message of the broken log into the output; say how many per topic."""
-    from segway_mj.mcap_log import recover
+    from segway_mj.logs.mcap.read import recover
 
     check_writable(args.output, "-o")
     kept = recover(args.broken, args.output)

@@ -25,7 +25,7 @@ def handle(args: argparse.Namespace) -> int:
     """Send the log's rows to the viewer or the recording the flags name."""
     import json
 
-    from segway_mj.mcap_log import read_log
+    from segway_mj.logs.mcap.read import read_log
     from segway_mj.sim import Event
 
     cols, meta = read_log(args.log)
@@ -46,7 +46,7 @@ def handle(args: argparse.Namespace) -> int:
             "say where to: --rerun spawn, --rerun connect[=URL] or --rrd OUT.rrd",
         )
     if args.rrd is None and args.rerun[0] == "connect":
-        from segway_mj.rerun_log import reachable
+        from segway_mj.logs.rerun.viewer import reachable
 
         if not reachable(args.rerun[1]):  # nothing to replay into: bad input, not a warning
             raise ScenarioError(

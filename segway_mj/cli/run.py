@@ -51,7 +51,7 @@ def handle(args: argparse.Namespace) -> int:
     # The loop's modules (and their compiled code) only once the input is known to be good.
     compiled = compile_notice()
     from segway_mj.evaluate import judge, summarize
-    from segway_mj.mcap_log import McapSink
+    from segway_mj.logs.mcap.sink import McapSink
     from segway_mj.plant import Plant
     from segway_mj.sim import make_controller, simulate
 

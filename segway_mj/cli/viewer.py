@@ -67,7 +67,8 @@ def rerun_sink(args: argparse.Namespace, sc: Scenario, default_rrd: Path) -> Any
         return None
     if args.rerun_every is not None and args.rerun_every < 1:
         raise ScenarioError("--rerun-every", str(args.rerun_every), "must be >= 1")
-    from segway_mj.rerun_log import RerunSink, display_problem, reachable, spawn_viewer
+    from segway_mj.logs.rerun.sink import RerunSink
+    from segway_mj.logs.rerun.viewer import display_problem, reachable, spawn_viewer
 
     rrd, url = args.rrd, None
     if rrd is not None:
