@@ -738,19 +738,21 @@ def test_a_short_sweep_is_one_chunk_and_its_part_becomes_the_results_file(tmp_pa
     # Many long runs still come in about four chunks per worker, each under the cap.
     assert sweep_mod.chunk_size(spec, 4096, 2, 20_000) == spec.chunk
     assert sweep_mod.chunk_size(spec, 4096, 2, 100) == spec.chunk
+    from segway_mj.studies import results as store  # where run_sweep looks write_part up
+
     parts: list[int] = []
-    real = sweep_mod.results.write_part
+    real = store.write_part
 
     def counted(*args, **kwargs):
         parts.append(real(*args, **kwargs))
         return parts[-1]
 
     one, several = tmp_path / "one.parquet", tmp_path / "several.parquet"
-    sweep_mod.results.write_part = counted
+    store.write_part = counted
     try:
         result = sweep_mod.run_sweep(spec, one, sweep_mod.local_runner(2), progress=False)
     finally:
-        sweep_mod.results.write_part = real
+        store.write_part = real
     assert len(parts) == 1 and result["done"] == 9
     assert not sweep_mod.parts_dir(one).exists()
     chunked = sweep_mod.load(write(tmp_path, SPEC, "several.toml"))
