@@ -1,8 +1,9 @@
 """segway-mj: a MuJoCo testbed for Segway balancing controllers (Kim & Park 2016)."""
 
-from segway_mj import _cache
+from segway_mj import _cache, _moved
 
 _cache.refresh()  # before any compiled function is loaded from numba's cache
+_moved.install()  # the studies' old names (segway_mj.sweep...): deprecated, still imported
 
 from typing import TYPE_CHECKING  # noqa: E402
 
@@ -44,4 +45,7 @@ def __getattr__(name: str) -> object:
 
         api = importlib.import_module("segway_mj.api")
         return api if name == "api" else getattr(api, name)
+    moved = _moved.load(f"{__name__}.{name}")  # ``from segway_mj import sweep``, deprecated
+    if moved is not None:
+        return moved
     raise AttributeError(f"module 'segway_mj' has no attribute {name!r}")
