@@ -30,6 +30,8 @@ from segway_mj.scenario import Scenario, ScenarioError
 from segway_mj.studies import results as store
 from segway_mj.studies.sweep.spec import Sweep
 
+# A runner takes the chunks (index, scenarios) and a callback of the runs done in the chunk in
+# progress, and yields each chunk's summaries (index, summaries) as it finishes.
 Progressed = Callable[[float], None]
 Chunks = Iterator[tuple[int, list[Scenario]]]
 Runner = Callable[[Chunks, Progressed], Iterator[tuple[int, list[RunSummary]]]]
