@@ -1,7 +1,8 @@
 """The old names of modules that moved, kept working for one more release.
 
 The studies were top-level modules (``segway_mj.sweep``...) before they moved into
-:mod:`segway_mj.studies`. ``import segway_mj.sweep``, ``from segway_mj.sweep import X`` and
+:mod:`segway_mj.studies`, and the MCAP log's reader was ``segway_mj.mcap_log`` before the logs
+became :mod:`segway_mj.logs`. ``import segway_mj.sweep``, ``from segway_mj.sweep import X`` and
 ``from segway_mj import sweep`` still work: each gives the very module at its new name, with a
 :class:`DeprecationWarning` that names it. A finder on ``sys.meta_path`` (:func:`install`,
 called by ``segway_mj/__init__.py``) answers the imports and :func:`load` the package's
@@ -28,6 +29,8 @@ MOVED = {
     "segway_mj.robustness": "segway_mj.studies.robustness",
     "segway_mj.analysis": "segway_mj.studies.analysis",
     "segway_mj.results": "segway_mj.studies.results",
+    # The MCAP log's reading (its documented use: ``from segway_mj.mcap_log import read_log``)
+    "segway_mj.mcap_log": "segway_mj.logs.mcap.read",
 }
 
 

@@ -27,18 +27,20 @@ OLD = {
     "robustness": "region_of_attraction",
     "analysis": "linear_gain",
     "results": "parts_dir",
+    "mcap_log": "read_log",
 }
 
 # One interpreter per import form, each importing every old name: a probe script written out
 # line by line, so that each warning can be checked to point at its import's line.
 HEAD = """
 import importlib, json, sys, warnings
+from segway_mj._moved import MOVED
 
 out = {}
 
 
 def record(old, caught, got, line):
-    new = importlib.import_module(f"segway_mj.studies.{old}")
+    new = importlib.import_module(MOVED[f"segway_mj.{old}"])
     out[old] = {
         "same": got(new) and sys.modules[f"segway_mj.{old}"] is new,
         "spec": new.__spec__.name,
@@ -98,7 +100,7 @@ def test_an_old_name_gives_the_new_module_with_a_deprecation_warning(
     imported: dict[str, dict[str, Any]], form: str, old: str
 ) -> None:
     got = imported[form][old]
-    new = f"segway_mj.studies.{old}"
+    new = _moved.MOVED[f"segway_mj.{old}"]
     assert got["same"], f"segway_mj.{old} is not the module {new}"
     assert got["spec"] == new  # the module keeps its own name
     (warning,) = got["warnings"]  # one warning, for the old name only

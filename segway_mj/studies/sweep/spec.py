@@ -247,7 +247,7 @@ def validated(
 def run_id(sc: Scenario) -> str:
     """A stable name for a run: the hash of its physics, controller and expectations (not of
     its name, file or description), so a resumed sweep recognises it from any checkout."""
-    from segway_mj.mcap_log import _json
+    from segway_mj.logs.mcap.schema import json_text as _json
 
     d = sc.resolved()
     for key in ("name", "description", "tags", "source"):
