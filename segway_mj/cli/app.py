@@ -69,10 +69,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command ``argv`` (default: the process's arguments); its exit code."""
     args = build_parser().parse_args(argv)
-    # SIGTERM and SIGHUP stop a run as Ctrl-C does: status interrupted, logs finished.
+    mujoco_log = None
+    # SIGTERM and SIGHUP stop a run as Ctrl-C does: status interrupted, logs finished. From
+    # here on a stop signal is an interruption, even one that lands while MuJoCo imports.
     previous = signals.install()
-    mujoco_log = _quiet_mujoco()
     try:
+        mujoco_log = _quiet_mujoco()
         handler: Callable[[argparse.Namespace], int] = COMMANDS[args.command].handle
         return handled(handler, args)
     except KeyboardInterrupt as exc:
@@ -80,7 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"segway-mj: interrupted ({name}); logs written so far are finished", file=sys.stderr)
         return code
     finally:
-        mujoco_log.set()
+        if mujoco_log is not None:
+            mujoco_log.set()
         signals.restore(previous)
 
 
