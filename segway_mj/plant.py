@@ -15,7 +15,7 @@ import numpy as np
 from segway_mj.actuation.motor import Equivalent, equivalent
 from segway_mj.dynamics import PlantParams, b_from_inertia
 from segway_mj.resources import resource_dir
-from segway_mj.scenario import MotorParams
+from segway_mj.scenario.motor import MotorParams
 
 MODEL_PATH = resource_dir("models") / "segway.xml"
 

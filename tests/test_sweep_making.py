@@ -26,7 +26,7 @@ def reference(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
 
     def load(path: Path, overrides: list[str], controller: str | None) -> Any:
         with monkeypatch.context() as m:
-            m.setattr(scenario, "_gains_table", scenario._read_gains)
+            m.setattr(scenario.controller, "_gains_table", scenario._read_gains)
             try:
                 return scenario.load(path, overrides, controller=controller)
             except scenario.ScenarioError as exc:
@@ -34,7 +34,7 @@ def reference(monkeypatch: pytest.MonkeyPatch) -> Iterator[Any]:
 
     def run_id(sc: scenario.Scenario) -> str:
         with monkeypatch.context() as m:
-            m.setattr(scenario, "_plain", dataclasses.asdict)
+            m.setattr(scenario.record, "_plain", dataclasses.asdict)
             d = sc.resolved()
         for key in ("name", "description", "tags", "source"):
             d.pop(key, None)

@@ -13,9 +13,7 @@ from segway_mj import scenario
 from segway_mj.controllers.ppc import PPC
 from segway_mj.dynamics import PlantParams, accelerations
 from segway_mj.errors import ParameterError
-from segway_mj.sim import simulate
-from segway_mj.world.model import GHOST, body_split, bump_heights, load_model3d
-from segway_mj.world.options import (
+from segway_mj.scenario.world import (
     Bumps,
     Heading,
     Lean,
@@ -28,6 +26,8 @@ from segway_mj.world.options import (
     Step,
     WorldOptions,
 )
+from segway_mj.sim import simulate
+from segway_mj.world.model import GHOST, body_split, bump_heights, load_model3d
 from segway_mj.world.plant3d import Segway3D
 from segway_mj.world.run import Initial3D, run_3d
 from segway_mj.world.state import planar_state, split_torque

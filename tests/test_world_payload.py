@@ -12,8 +12,8 @@ import pytest
 from segway_mj import scenario
 from segway_mj.cli import main
 from segway_mj.errors import ParameterError
+from segway_mj.scenario.world import Lean, Payload, WorldOptions
 from segway_mj.world.model import load_model3d
-from segway_mj.world.options import Lean, Payload, WorldOptions
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -12,8 +12,8 @@ from segway_mj import scenario
 from segway_mj.batch import simulate_batch
 from segway_mj.cli import main
 from segway_mj.mcap_log import read_log, read_signals
+from segway_mj.scenario.world import Heading
 from segway_mj.sim import STATE_FIELDS, make_controller, simulate
-from segway_mj.world.options import Heading
 from segway_mj.world.run import Initial3D, run_3d
 from segway_mj.world.stage import SIGNALS
 

@@ -9,7 +9,7 @@ import pytest
 
 from segway_mj import scenario
 from segway_mj.scenario import ScenarioError, World
-from segway_mj.world.options import Heading, Patch, Push, RiderChange
+from segway_mj.scenario.world import Heading, Patch, Push, RiderChange
 
 WORLD3D = """\
 name = "w3d"

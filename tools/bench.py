@@ -177,7 +177,7 @@ def contact_model_bench(sc: Any, repeat: int) -> None:
     3D model's Python validation loop (``segway_mj.world.run.run_3d``) for scale."""
     from mujoco import rollout
 
-    from segway_mj.world.options import Heading, WorldOptions
+    from segway_mj.scenario.world import Heading, WorldOptions
     from segway_mj.world.plant3d import Segway3D
     from segway_mj.world.run import Initial3D, run_3d
 
@@ -400,8 +400,7 @@ def startup_bench(rounds: int = 5) -> int:
         "numba's start (floor + numba)": [
             sys.executable,
             "-c",
-            "import mujoco, numpy; from segway_mj._numba import load_registries; "
-            "load_registries()",
+            "import mujoco, numpy; from segway_mj._numba import load_registries; load_registries()",
         ],
         "--help": [*cli, "--help"],
         "list": [*cli, "list"],

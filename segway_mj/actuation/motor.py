@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from segway_mj.scenario import MotorParams
+from segway_mj.scenario.motor import MotorParams
 
 SIGNAL_UNITS = {
     "motor_tau_cmd": "N·m",

@@ -1,7 +1,7 @@
 """A two-wheeled Segway on the ground through MuJoCo contact: model, world, state, runner.
 
-The world's options (:mod:`segway_mj.world.options`) import nothing heavy: the scenario
-parser reads them. Everything else (MuJoCo, numba) is imported on first use.
+The world's records (:mod:`segway_mj.scenario.world`) are the scenario's, re-exported here.
+Everything else (MuJoCo, numba) is imported on first use.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from segway_mj.world.options import (
+from segway_mj.scenario.world import (
     Bumps,
     Heading,
     Lean,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -11,69 +10,23 @@ import numpy as np
 
 from segway_mj.actuation.motor import equivalent
 from segway_mj.dynamics import PlantParams
-from segway_mj.errors import ParameterError
 from segway_mj.plant import _parsed, dc_motor_on
 from segway_mj.resources import resource_dir
-from segway_mj.scenario import MotorParams
-from segway_mj.world.options import Bumps, WorldOptions, refuse_overlapping_payload
+from segway_mj.scenario.geometry import PLATFORM_TOP as _PLATFORM_TOP
+from segway_mj.scenario.geometry import BodySplit as BodySplit
+from segway_mj.scenario.geometry import body_split, scale
+from segway_mj.scenario.motor import MotorParams
+from segway_mj.scenario.world import Bumps, WorldOptions, check_payload
 
 MODEL3D_PATH = resource_dir("models") / "segway3d.xml"
 
-RIDER_FRACTION = 0.75
-"""The rider's share of m (60 of the nominal 80 kg)."""
-CHASSIS_HEIGHT = 1.0 / 3.0
-"""The chassis' centre of mass above the axle, as a fraction of l (0.30 m nominal)."""
 LEAN_SERVO_HZ = 50.0
 """Natural frequency of the rider's lean servo about the ankles, whatever the rider weighs."""
 GHOST = 1e-6
 """A rider who stepped off keeps this fraction of the nominal mass and inertia: MuJoCo needs
 a positive inertia on a jointed body (6e-5 kg nominal, far below any measurement)."""
 
-_PLATFORM_TOP = 0.06  # m above the axle: the rider's ankles
-_NOMINAL_L = 0.90  # the drawn chassis and rider are scaled by l / this
 _FAR = 50.0  # m: the half extent of ground boxes, beyond any run
-
-
-@dataclass(frozen=True)
-class BodySplit:
-    """How m, l, Ib are shared between the chassis and the rider (their sum is the plant's
-    body: mass m, centre of mass l above the axle, pitch inertia Ib about it).
-
-    Masses kg, heights m above the axle, pitch inertias kg·m² about each part's own COM.
-    """
-
-    chassis_mass: float
-    chassis_com: float
-    chassis_inertia: float
-    rider_mass: float
-    rider_com: float
-    rider_inertia: float
-
-    @property
-    def rider_ankle_inertia(self) -> float:
-        """The rider's pitch inertia about the lean hinge at the ankles, kg·m²."""
-        return self.rider_inertia + self.rider_mass * (self.rider_com - _PLATFORM_TOP) ** 2
-
-
-def body_split(p: PlantParams) -> BodySplit:
-    r"""The chassis and the rider of a plant: the rider takes :data:`RIDER_FRACTION` of m,
-    the chassis' COM is at :data:`CHASSIS_HEIGHT`·l, the rider's where their joint COM is l;
-    what is left of Ib after the parallel-axis terms is shared in proportion to mass:
-
-    $I_b = I_c + m_c (l_c - l)^2 + I_r + m_r (l_r - l)^2$.
-    """
-    m_r = RIDER_FRACTION * p.m
-    m_c = p.m - m_r
-    l_c = CHASSIS_HEIGHT * p.l
-    l_r = (p.m * p.l - m_c * l_c) / m_r
-    rest = p.Ib - m_c * (l_c - p.l) ** 2 - m_r * (l_r - p.l) ** 2
-    if not rest > 0:
-        raise ParameterError(
-            "Ib",
-            f"must exceed {p.Ib - rest:.4g} kg·m² on the 3D model (chassis at {l_c:.3g} m and "
-            f"rider at {l_r:.3g} m above the axle around l), got {p.Ib!r}",
-        )
-    return BodySplit(m_c, l_c, (1 - RIDER_FRACTION) * rest, m_r, l_r, RIDER_FRACTION * rest)
 
 
 def lean_gains(ankle_inertia: float) -> tuple[float, float]:
@@ -113,13 +66,13 @@ def load_model3d(
     _add_touch(spec, p.r)
     spec.delete(spec.key("upright"))  # its qpos would not match a payload's extra joint
     m = spec.compile()
-    refuse_overlapping_payload(m, w)
+    check_payload(w, p)  # the payload clear of the Segway (raised after the plant's rules)
     return m
 
 
 def _apply_plant(spec: mujoco.MjSpec, p: PlantParams) -> None:
     split = body_split(p)
-    scale = p.l / _NOMINAL_L
+    s = scale(p)  # the geometry a payload is checked against (segway_mj.scenario.geometry)
     chassis = spec.body("chassis")
     chassis.pos = [0.0, 0.0, p.r]
     chassis.mass = split.chassis_mass
@@ -128,9 +81,9 @@ def _apply_plant(spec: mujoco.MjSpec, p: PlantParams) -> None:
     chassis.inertia = [split.chassis_inertia, split.chassis_inertia, yaw_c]
     for name in ("column", "handlebar"):
         g = spec.geom(name)
-        g.pos = [g.pos[0], g.pos[1], g.pos[2] * scale]
+        g.pos = [g.pos[0], g.pos[1], g.pos[2] * s]
     column = spec.geom("column")
-    column.size = [column.size[0], column.size[1], column.size[2] * scale]
+    column.size = [column.size[0], column.size[1], column.size[2] * s]
 
     rider = spec.body("rider")
     rider.mass = split.rider_mass
@@ -139,10 +92,10 @@ def _apply_plant(spec: mujoco.MjSpec, p: PlantParams) -> None:
     rider.inertia = [split.rider_inertia, split.rider_inertia, max(yaw_r, 1e-9)]
     for g in spec.geoms:
         if g.name.startswith("rider_"):
-            g.pos = [g.pos[0], g.pos[1], g.pos[2] * scale]
+            g.pos = [g.pos[0], g.pos[1], g.pos[2] * s]
             ft = list(g.fromto)
             if not any(math.isnan(v) for v in ft):
-                g.fromto = [ft[0], ft[1], ft[2] * scale, ft[3], ft[4], ft[5] * scale]
+                g.fromto = [ft[0], ft[1], ft[2] * s, ft[3], ft[4], ft[5] * s]
     kp, kv = lean_gains(split.rider_ankle_inertia)
     lean = spec.actuator("rider_lean")
     lean.gainprm = [kp] + [0.0] * 9

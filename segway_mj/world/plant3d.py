@@ -9,9 +9,9 @@ import mujoco
 import numpy as np
 
 from segway_mj.dynamics import PlantParams, b_coefficient
-from segway_mj.scenario import MotorParams
+from segway_mj.scenario.motor import MotorParams
+from segway_mj.scenario.world import Push, WorldOptions
 from segway_mj.world.model import GHOST, body_split, lean_gains, load_model3d
-from segway_mj.world.options import Push, WorldOptions
 from segway_mj.world.state import STATE_SIZE, planar_state
 
 _BODY, _GEOM, _JOINT, _ACT = (

@@ -10,7 +10,7 @@ import numpy as np
 from segway_mj.controllers.base import CompiledLaw
 from segway_mj.dynamics import PlantParams
 from segway_mj.native.kernel import FALL_ANGLE, TORQUE_DIVERGED
-from segway_mj.world.options import Heading, WorldOptions
+from segway_mj.scenario.world import Heading, WorldOptions
 from segway_mj.world.plant3d import Segway3D
 from segway_mj.world.state import (
     ROLL,

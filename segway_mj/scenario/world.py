@@ -1,42 +1,31 @@
-"""The world a 3D Segway runs in, as plain frozen records (SI units, rad), validated on build."""
+"""The 3D model's world (``plant.model`` and the ``[world]`` tables): the ground, the
+scripted rider and payload, pushes and the heading controller, as plain frozen records (SI
+units, rad) validated on build, and their readers."""
 
 from __future__ import annotations
 
 import itertools
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
-
-if TYPE_CHECKING:
-    from segway_mj.dynamics import PlantParams
+from segway_mj.scenario.geometry import PLATFORM_TOP, body_split, box_distance, segway_shapes
+from segway_mj.scenario.heading import Heading, _parse_heading
+from segway_mj.scenario.reader import (
+    _DEG,
+    ScenarioError,
+    _finite,
+    _non_negative,
+    _positive,
+    _Reader,
+    _window,
+    _world_table,
+    _world_tables,
+)
 
 MAX_SLOPE = math.radians(45.0)  # steeper, no tyre holds a Segway: a typo, not a study
-
-
-def _finite(key: str, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(key, f"must be a finite number, got {value!r}")
-
-
-def _positive(key: str, value: float) -> None:
-    _finite(key, value)
-    if not value > 0:
-        raise ParameterError(key, f"must be > 0, got {value!r}")
-
-
-def _non_negative(key: str, value: float) -> None:
-    _finite(key, value)
-    if value < 0:
-        raise ParameterError(key, f"must be >= 0, got {value!r}")
-
-
-def _window(key: str, t_start: float, t_end: float) -> None:
-    _non_negative(f"{key}.t_start", t_start)
-    _finite(f"{key}.t_end", t_end)
-    if not t_end > t_start:
-        raise ParameterError(f"{key}.t_end", f"must be > t_start = {t_start!r}, got {t_end!r}")
 
 
 @dataclass(frozen=True)
@@ -233,37 +222,36 @@ class Payload:
         _non_negative("payload.drop_time", self.drop_time)
 
 
-SEGWAY_BODIES = ("chassis", "rider", "wheel_left", "wheel_right")
 OVERLAP_TOLERANCE = 1e-6  # m: a box resting on the platform touches it, it does not overlap
 
 
-def refuse_overlapping_payload(m: Any, world: WorldOptions) -> None:
-    """Raise ``ParameterError("payload", ...)`` if the payload of the compiled model ``m``
-    intersects the Segway (chassis, rider, wheels) where it is held, with the Segway
-    upright at rest and the rider leaning as scripted for the drop time.
+def check_payload(world: WorldOptions, params: PlantParams | None = None) -> None:
+    """Raise ``ParameterError("payload", ...)`` if the payload of ``world`` intersects the
+    Segway of a plant of ``params`` (chassis, rider, wheels) where it is held, with the
+    Segway upright at rest and the rider leaning as scripted for the drop time.
 
-    Geom against geom by MuJoCo's own signed distance (``mj_geomDistance``): a box dropped
-    into the rider's legs starts inside them, and the contact solver throws both apart.
+    Shape against shape by their signed distance (:mod:`segway_mj.scenario.geometry`): a
+    box dropped into the rider's legs starts inside them, and the contact solver throws
+    both apart. The scenario parser calls it before any run, the model builder on every
+    build; a plant the 3D model cannot split into chassis and rider is left to the run
+    that builds it.
     """
-    import mujoco
-
     pl = world.payload
     if pl is None:
         return
-    d = mujoco.MjData(m)
-    if world.lean is not None:
-        hinge = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "rider_lean")
-        d.qpos[m.jnt_qposadr[hinge]] = world.lean.angle(pl.drop_time)
-    mujoco.mj_kinematics(m, d)
-    box = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "payload")
-    bodies = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, b) for b in SEGWAY_BODIES}
+    p = params or PlantParams()
+    try:
+        body_split(p)
+    except ParameterError:
+        return
+    lean = world.lean.angle(pl.drop_time) if world.lean is not None else 0.0
+    centre = (pl.x, 0.0, p.r + PLATFORM_TOP + pl.drop_height + pl.half_size)
+    half = (pl.half_size, pl.half_size, pl.half_size)
     worst, name = 0.0, ""
-    for g in range(m.ngeom):
-        if int(m.geom_bodyid[g]) not in bodies or not (m.geom_contype[g] or m.geom_conaffinity[g]):
-            continue  # a drawn-only geom (the spoke) touches nothing
-        distance = mujoco.mj_geomDistance(m, d, box, g, 0.01, None)
+    for shape in segway_shapes(p, lean):
+        distance = box_distance(centre, half, shape)
         if distance < worst:
-            worst, name = distance, mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+            worst, name = distance, shape.name
     if worst < -OVERLAP_TOLERANCE:
         raise ParameterError(
             "payload",
@@ -271,21 +259,6 @@ def refuse_overlapping_payload(m: Any, world: WorldOptions) -> None:
             f"box (x = {pl.x:g} m, half size {pl.half_size:g} m, {pl.drop_height:g} m above "
             f"the platform) overlaps {name} by {-worst * 1000:.0f} mm",
         )
-
-
-def check_payload(world: WorldOptions, params: PlantParams | None = None) -> None:
-    """:func:`refuse_overlapping_payload` for ``world`` on a plant of ``params``, before
-    any run (the scenario parser calls it). Other rules of the plant are left to the run
-    that builds it."""
-    if world.payload is None:
-        return
-    from segway_mj.world.model import load_model3d
-
-    try:
-        load_model3d(params, world)  # refuses an overlapping payload itself
-    except ParameterError as exc:
-        if exc.key == "payload":
-            raise
 
 
 @dataclass(frozen=True)
@@ -349,24 +322,187 @@ class WorldOptions:
 
 
 @dataclass(frozen=True)
-class Heading:
-    """PD heading control: the differential torque τd = kp·(ψref − ψ) + kd·(ψref' − ψ'),
-    N·m, with ψref' the scripted yaw-rate command ``turns`` = ((t_start, t_end, rate rad/s),
-    ...) and ψref its integral from the initial yaw.
+class World:
+    """Which model the plant is (``plant.model``) and, on the 3D one, its world (``[world]``).
 
-    The default gains put the nominal Segway's yaw loop at about 15 rad/s, near critical
-    damping, and hold the heading against the tyres' scrub: a cylinder wheel touches at
-    both edges, so turning costs about μ·N·(half width) per wheel before it starts (an
-    integral term is not needed to stay within 0.01 rad of the heading).
+    ``planar`` is the paper's Eq. 1 (models/segway.xml: no ground, no yaw); ``3d`` the
+    two-wheeled Segway on the ground through MuJoCo contact (models/segway3d.xml), in the
+    world ``options`` describes, its heading held by ``heading`` (None: no differential
+    torque, the heading drifts).
     """
 
-    kp: float = 1000.0
-    kd: float = 150.0
-    turns: tuple[tuple[float, float, float], ...] = ()
+    model: str = "planar"
+    options: WorldOptions = field(default_factory=WorldOptions)
+    heading: Heading | None = field(default_factory=Heading)
 
-    def __post_init__(self) -> None:
-        _non_negative("heading.kp", self.kp)
-        _non_negative("heading.kd", self.kd)
-        for i, (t0, t1, rate) in enumerate(self.turns):
-            _window(f"heading.turns[{i}]", t0, t1)
-            _finite(f"heading.turns[{i}].rate", rate)
+    @property
+    def is3d(self) -> bool:
+        return self.model == "3d"
+
+
+# ---------------------------------------------------------------- the [world] tables
+
+# [world] tables: toml key -> (field of the segway_mj.world record, scale to SI/rad)
+_PATCH = {
+    "x_min_m": ("x_min", 1.0),
+    "x_max_m": ("x_max", 1.0),
+    "friction": ("friction", 1.0),
+    "y_min_m": ("y_min", 1.0),
+    "y_max_m": ("y_max", 1.0),
+    "thickness_m": ("thickness", 1.0),
+}
+_SLOPE = {"angle_deg": ("angle", _DEG), "x_start_m": ("x_start", 1.0)}
+_STEP = {"x_m": ("x", 1.0), "height_m": ("height", 1.0), "length_m": ("length", 1.0)}
+_BUMPS = {
+    "x_min_m": ("x_min", 1.0),
+    "x_max_m": ("x_max", 1.0),
+    "amplitude_m": ("amplitude", 1.0),
+    "wavelength_m": ("wavelength", 1.0),
+    "half_width_m": ("half_width", 1.0),
+    "resolution_m": ("resolution", 1.0),
+}
+_LOSSES = {
+    "rolling_resistance": ("rolling_resistance", 1.0),
+    "spin_friction_m": ("spin_friction", 1.0),
+    "bearing_friction_nm": ("bearing_friction", 1.0),
+    "bearing_damping_nm_s_rad": ("bearing_damping", 1.0),
+}
+_RIDER_CHANGE = {"t_s": ("t", 1.0), "mass_kg": ("mass", 1.0)}
+_PAYLOAD = {
+    "mass_kg": ("mass", 1.0),
+    "half_size_m": ("half_size", 1.0),
+    "x_m": ("x", 1.0),
+    "drop_height_m": ("drop_height", 1.0),
+    "drop_time_s": ("drop_time", 1.0),
+}
+_PUSH = {
+    "start_s": ("t_start", 1.0),
+    "end_s": ("t_end", 1.0),
+    "fx_n": ("fx", 1.0),
+    "fy_n": ("fy", 1.0),
+    "fz_n": ("fz", 1.0),
+    "height_m": ("height", 1.0),
+    "lateral_m": ("lateral", 1.0),
+}
+_WORLD_KEYS = (
+    "friction",
+    "patch",
+    "slope",
+    "step",
+    "bumps",
+    "losses",
+    "rider_change",
+    "lean",
+    "payload",
+    "push",
+    "heading",
+)
+
+
+def _parse_lean(rd: _Reader, raw: Any) -> Lean | None:
+    """``[world.lean]``: ``points_s_deg = [[t, angle], ...]``, the rider's lean profile."""
+    if raw is None:
+        return None
+    t = rd.table(raw, "world.lean")
+    rd.known(t, "world.lean.", ("points_s_deg",))
+    pts = t.get("points_s_deg")
+    ok = isinstance(pts, list) and all(
+        isinstance(p, list)
+        and len(p) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
+        for p in pts
+    )
+    if not ok:
+        raise rd.fail("world.lean.points_s_deg", "must be a list of [t_s, angle_deg] pairs")
+    try:
+        return Lean(tuple((float(a), float(b) * _DEG) for a, b in pts))  # type: ignore[union-attr]
+    except ParameterError as exc:
+        raise rd.fail("world.lean.points_s_deg", f"{exc.key}: {exc.rule}") from None
+
+
+def _parse_world(
+    rd: _Reader, raw: dict[str, Any], model: str, duration: float, plant: PlantParams
+) -> World:
+    """``plant.model`` and the ``[world]`` table (the 3D model's only)."""
+    if model != "3d":
+        if "world" in raw:
+            raise rd.fail(
+                "world", 'applies to plant.model = "3d" only (the planar model has no ground)'
+            )
+        return World(model=model)
+    w = rd.table(raw.get("world"), "world")
+    rd.known(w, "world.", _WORLD_KEYS)
+    payload = _world_table(rd, w.get("payload"), "world.payload", Payload, _PAYLOAD, ("mass_kg",))
+    if payload is not None and not payload.drop_time < duration:
+        raise rd.fail("world.payload.drop_time_s", f"must be < duration_s = {duration!r}")
+    try:
+        options = WorldOptions(
+            friction=rd.num(w, "friction", "world.", WorldOptions.friction),
+            patches=_world_tables(
+                rd, w.get("patch"), "world.patch", Patch, _PATCH,
+                ("x_min_m", "x_max_m", "friction"), duration, None,
+            ),
+            slope=_world_table(rd, w.get("slope"), "world.slope", Slope, _SLOPE, ("angle_deg",)),
+            steps=_world_tables(
+                rd, w.get("step"), "world.step", Step, _STEP, ("x_m", "height_m"), duration, None
+            ),
+            bumps=_world_table(
+                rd, w.get("bumps"), "world.bumps", Bumps, _BUMPS,
+                ("x_min_m", "x_max_m", "amplitude_m"),
+            ),
+            losses=_world_table(rd, w.get("losses"), "world.losses", Losses, _LOSSES, ())
+            or Losses(),
+            rider_changes=_world_tables(
+                rd, w.get("rider_change"), "world.rider_change", RiderChange, _RIDER_CHANGE,
+                ("t_s", "mass_kg"), duration, "t_s",
+            ),
+            lean=_parse_lean(rd, w.get("lean")),
+            payload=payload,
+            pushes=_world_tables(
+                rd, w.get("push"), "world.push", Push, _PUSH, ("start_s", "end_s"), duration,
+                "start_s",
+            ),
+        )  # fmt: skip
+    except ParameterError as exc:  # the rules across tables (friction, change order)
+        key = "world.rider_change" if exc.key.startswith("rider_change") else f"world.{exc.key}"
+        raise rd.fail(key, exc.rule) from None
+    try:
+        check_payload(options, plant)  # against the Segway of this plant
+    except ParameterError as exc:
+        # Named by the first of the keys that place the box that the file gives (the
+        # table's line if it gives none).
+        table = w.get("payload") or {}
+        given = [k for k in ("x_m", "half_size_m", "drop_height_m") if k in table]
+        key = f"world.payload.{(given or ['x_m'])[0]}"
+        line = rd._line_of(key) or rd._line_of("world.payload.mass_kg")
+        raise ScenarioError(rd.source, key, exc.rule, line) from None
+    return World(
+        model=model, options=options, heading=_parse_heading(rd, w.get("heading"), duration)
+    )
+
+
+def _world_of(d: dict[str, Any]) -> World:
+    """The :class:`World` of a resolved record (one without ``world``: the planar model)."""
+    if "world" not in d:
+        return World()
+    w = d["world"]
+    o = dict(w["options"])
+    lean = o.get("lean")
+    payload, slope, bumps = o.get("payload"), o.get("slope"), o.get("bumps")
+    options = WorldOptions(
+        friction=o["friction"],
+        patches=tuple(Patch(**p) for p in o.get("patches", ())),
+        slope=Slope(**slope) if slope else None,
+        steps=tuple(Step(**p) for p in o.get("steps", ())),
+        bumps=Bumps(**bumps) if bumps else None,
+        losses=Losses(**o.get("losses", {})),
+        rider_changes=tuple(RiderChange(**p) for p in o.get("rider_changes", ())),
+        lean=Lean(tuple(tuple(p) for p in lean["points"])) if lean else None,
+        payload=Payload(**payload) if payload else None,
+        pushes=tuple(Push(**{**p, "force": tuple(p["force"])}) for p in o.get("pushes", ())),
+    )
+    h = w.get("heading")
+    heading = (
+        Heading(kp=h["kp"], kd=h["kd"], turns=tuple(tuple(t) for t in h["turns"])) if h else None
+    )
+    return World(model=w["model"], options=options, heading=heading)
