@@ -170,7 +170,7 @@ def _window(key: str, t_start: float, t_end: float) -> None:
         raise ParameterError(f"{key}.t_end", f"must be > t_start = {t_start!r}, got {t_end!r}")
 
 
-# ---------------------------------------------------------------- tables of records (SI units)
+# ---------------------------------------------------------- tables of records ([world.*]), SI units
 
 
 def _world_values(

@@ -342,7 +342,7 @@ class World:
 
 # ---------------------------------------------------------------- the [world] tables
 
-# [world] tables: toml key -> (field of the segway_mj.world record, scale to SI/rad)
+# [world] tables: toml key -> (field of the record above, scale to SI/rad)
 _PATCH = {
     "x_min_m": ("x_min", 1.0),
     "x_max_m": ("x_max", 1.0),
