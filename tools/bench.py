@@ -177,7 +177,7 @@ def contact_model_bench(sc: Any, repeat: int) -> None:
     3D model's Python validation loop (``segway_mj.world.run.run_3d``) for scale."""
     from mujoco import rollout
 
-    from segway_mj.world.options import Heading, WorldOptions
+    from segway_mj.scenario.world import Heading, WorldOptions
     from segway_mj.world.plant3d import Segway3D
     from segway_mj.world.run import Initial3D, run_3d
 
