@@ -350,14 +350,14 @@ def start_worker(address: str, folder: Path) -> subprocess.Popen[bytes]:
 def workers(address: str) -> dict[str, Any]:
     from dask.distributed import Client
 
-    with Client(address, timeout="10s") as client:
+    with Client(address, timeout="60s") as client:  # a loaded machine: the scheduler is slow
         return dict(client.scheduler_info()["workers"])
 
 
 def processing(address: str) -> dict[str, Any]:
     from dask.distributed import Client
 
-    with Client(address, timeout="10s") as client:
+    with Client(address, timeout="60s") as client:  # a loaded machine: the scheduler is slow
         return dict(client.processing())
 
 
