@@ -8,7 +8,6 @@ from pathlib import Path
 from segway_mj.cli.common import (
     EXIT_OK,
     Subparsers,
-    check_writable,
     load,
     need_matplotlib,
     scenario_options,
@@ -23,7 +22,12 @@ def add_parser(sub: Subparsers) -> None:
     )
     analyze.add_argument("scenario", metavar="NAME|FILE.toml")
     scenario_options(analyze)
-    analyze.add_argument("--plot", type=Path, metavar="BODE.png", help="draw the loop's Bode plot")
+    analyze.add_argument(
+        "--plot",
+        type=Path,
+        metavar="BODE.png",
+        help="draw the loop's Bode plot (the suffix names the format: png, pdf, svg...)",
+    )
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -31,9 +35,11 @@ def handle(args: argparse.Namespace) -> int:
     from segway_mj.studies import analysis
 
     sc = load(args.scenario, args)
-    if args.plot is not None:
-        check_writable(args.plot, "--plot")
+    if args.plot is not None:  # the suffix names the format, checked before any work
+        from segway_mj.studies.images import image_path
+
         need_matplotlib("--plot", str(args.plot))
+        args.plot = image_path(args.plot, "--plot")
     result = analysis.analyze(sc)
     print(analysis.report(result, sc), end="")
     if args.plot is not None:

@@ -12,10 +12,10 @@ import numpy as np
 
 from segway_mj.controllers.design import integral_augmented
 from segway_mj.controllers.lqi import LQI
-from segway_mj.outputs import atomic_output
 from segway_mj.plant import Plant
 from segway_mj.scenario import Scenario, ScenarioError
 from segway_mj.sim import make_controller
+from segway_mj.studies import images
 
 # Laws whose torque is not a linear function of the state near upright: the PPC's N(ζ)
 # gain starts at 0 and adapts, so its linearization says nothing about its loop.
@@ -159,6 +159,4 @@ def bode(a: LoopAnalysis, path: Path, title: str) -> None:
     control.bode_plot(response, display_margins=True, title=title)
     fig = plt.gcf()
     fig.set_size_inches(8, 6)
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    images.save(fig, path)

@@ -13,8 +13,8 @@ import numpy as np
 
 from segway_mj import scenario as scenario_mod
 from segway_mj.batch import RunSummary, simulate_batch
-from segway_mj.outputs import atomic_output
 from segway_mj.scenario import ScenarioError
+from segway_mj.studies import images
 from segway_mj.studies.league import Entrant
 
 RECOVERED_THETA = math.radians(1.0)  # rad: upright again at the end
@@ -171,9 +171,7 @@ def plot_attraction(maps: Sequence[Attraction], path: Path) -> None:
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     fig.suptitle("Region of attraction: starts each controller recovers from (green)")
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    images.save(fig, path)
 
 
 def attraction_table(maps: Sequence[Any]) -> str:

@@ -4,14 +4,12 @@ samples) over two swept keys, and where ``--plot`` draws them."""
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from segway_mj.outputs import check_output
 from segway_mj.scenario import ScenarioError
 from segway_mj.studies.sweep.outcomes import MAP_CLASSES, map_class, success
 from segway_mj.studies.sweep.spec import Sweep
@@ -132,35 +130,9 @@ def _legend(fig: Any, rows: list[dict[str, Any]]) -> None:
 def plot_path(text: str, name: str) -> Path:
     """Where ``--plot TEXT`` draws: the file it names, or ``NAME.png`` in a folder it names;
     its suffix must be a format matplotlib writes here. Checked before any run."""
-    import io
+    from segway_mj.studies.images import image_path
 
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    path = Path(text)
-    if text.endswith(("/", os.sep)) or path.is_dir():
-        path = path / f"{name}.png"
-    check_output(path, "--plot")
-    formats = sorted(FigureCanvasBase.get_supported_filetypes())
-    fmt = path.suffix[1:].lower()
-    if fmt not in formats:
-        got = f"'.{fmt}' is not one matplotlib writes" if fmt else "this path has none"
-        raise ScenarioError(
-            "--plot",
-            str(path),
-            f"the suffix names the image format ({got}): use one of {', '.join(formats)}",
-        )
-    fig = plt.figure(figsize=(1, 1))
-    try:  # a format whose writer is missing here fails now, not after the sweep
-        fig.savefig(io.BytesIO(), format=fmt)
-    except Exception as exc:
-        raise ScenarioError("--plot", str(path), f"cannot write {fmt} here ({exc})") from None
-    finally:
-        plt.close(fig)
-    return path
+    return image_path(text, "--plot", name)
 
 
 def _save(fig: Any, sweep: Sweep, path: Path) -> None:
