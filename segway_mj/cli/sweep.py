@@ -60,8 +60,8 @@ def add_parser(sub: Subparsers) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     """Run the sweep (resuming its results file), print its summary, draw the map."""
+    from segway_mj.studies import results as store
     from segway_mj.studies import sweep as sweep_mod
-    from segway_mj.studies.results import iter_rows
 
     if args.cluster is not None:
         sweep_mod.check_cluster_address(args.cluster)
@@ -76,6 +76,22 @@ def handle(args: argparse.Namespace) -> int:
         need_matplotlib("--plot", args.plot)
         plot_path = sweep_mod.plot_path(args.plot, spec.name)
     output = args.output or Path("runs") / f"{spec.name}.parquet"
+    check_writable(output, "-o")
+    with store.locked(output):  # one sweep or league at a time on a results file
+        return _sweep(args, spec, output, axes, plot_path)
+
+
+def _sweep(
+    args: argparse.Namespace,
+    spec: Any,
+    output: Path,
+    axes: tuple[str, str] | None,
+    plot_path: Path | None,
+) -> int:
+    """Run the checked sweep on ``output`` (held), print its summary, draw the map."""
+    from segway_mj.studies import sweep as sweep_mod
+    from segway_mj.studies.results import iter_rows
+
     # The runs on this machine start while the rest are validated; nothing is written
     # before every run is valid, and a bad one stops them (exit 2).
     runner: sweep_mod.Runner | None = None
@@ -87,7 +103,6 @@ def handle(args: argparse.Namespace) -> int:
         ids, made = sweep_mod.validated(spec, head_start=early)
         if plot_path is not None and len(set(axes or spec.plot or spec.axes[:2])) < 2:
             raise ScenarioError(spec.source, "plot", "--plot needs two swept keys")
-        check_writable(output, "-o")
         if plot_path is not None:
             check_writable(plot_path, "--plot")
         _, note = sweep_mod.resume_state(spec, output, ids)  # refuses a file it would cut down

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
+import os
 import shutil
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -16,6 +18,54 @@ def parts_dir(output: Path) -> Path:
     """Where a running study keeps its finished parts (one Parquet file each) until they are
     merged into ``output``; a killed study's parts are merged by the next run."""
     return output.with_name(output.name + ".parts")
+
+
+def lock_path(output: Path) -> Path:
+    """The lock file of a results file: ``RESULTS.parquet.lock``, beside it."""
+    return output.with_name(output.name + ".lock")
+
+
+@contextlib.contextmanager
+def locked(output: Path, flag: str = "-o") -> Iterator[None]:
+    """Hold ``output`` (its parts, its merge) for this process: an exclusive ``flock`` on
+    its lock file, which holds this process's id. A second study on the same file is
+    refused at once, a :class:`ScenarioError` naming the file and the holder's pid. The
+    kernel lets go of a killed process's lock; the file is removed when the study ends."""
+    import fcntl
+
+    lock = lock_path(Path(output))
+    made = [f for f in (lock.absolute().parent, *lock.absolute().parents) if not f.exists()]
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise ScenarioError(
+                str(output),
+                flag,
+                f"in use by another run (pid {holder}): wait for it to end, or choose another "
+                f"{flag}",
+            ) from None
+        try:  # the file locked is still the one under that name (not one just removed)
+            if os.fstat(fd).st_ino == os.stat(lock).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            lock.unlink()
+        os.close(fd)
+        for folder in made:  # the folders made for it, if nothing else came into them
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 def part_paths(output: Path) -> list[Path]:
@@ -99,6 +149,11 @@ def replace(output: Path, table: Any, meta: Mapping[bytes, bytes]) -> None:
 
     with atomic_output(output) as tmp:
         pq.write_table(table.replace_schema_metadata(dict(meta)), tmp)
+    shutil.rmtree(parts_dir(output), ignore_errors=True)
+
+
+def replace_parts_only(output: Path) -> None:
+    """The end of a merge that had no rows to write: the (empty) parts are removed."""
     shutil.rmtree(parts_dir(output), ignore_errors=True)
 
 
