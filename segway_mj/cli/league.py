@@ -31,18 +31,24 @@ def add_parser(sub: Subparsers) -> None:
         "--controllers",
         default=",".join(LAWS),
         metavar="A,B,...",
-        help="built-in laws, MODULE:CLASS or tuned-gains OVERLAY.toml (default: every "
-        "built-in law)",
+        help="built-in laws, MODULE:CLASS or OVERLAY.toml (tuned gains, or a class with its "
+        "[controller.custom] arguments), each optionally LABEL=...; default: every built-in law",
     )
     league.add_argument(
         "-o",
         "--output",
         type=Path,
         metavar="RESULTS.parquet",
-        help="results file (default: ./runs/league-SUITE.parquet); an existing one is resumed",
+        help="results file (default: ./runs/league-SUITE.parquet); an existing one is resumed "
+        "and keeps the rows of earlier leagues on the same suite",
     )
     league.add_argument("--markdown", type=Path, metavar="TABLE.md", help="write the table")
-    league.add_argument("--plot", type=Path, metavar="LEAGUE.png", help="draw the metrics")
+    league.add_argument(
+        "--plot",
+        type=Path,
+        metavar="LEAGUE.png",
+        help="draw the metrics (the suffix names the format: png, pdf, svg...)",
+    )
     league.add_argument(
         "--roa",
         type=Path,
@@ -69,9 +75,10 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    """Run the league (resuming its results file), print its table, write what was asked."""
-    from segway_mj.progress import Progress
+    """Check every input, then run the league (resuming its results file)."""
     from segway_mj.studies import league as league_mod
+    from segway_mj.studies import results
+    from segway_mj.studies.images import image_path
 
     if args.workers < 0:
         raise ScenarioError("--workers", str(args.workers), "must be >= 0")
@@ -84,12 +91,41 @@ def handle(args: argparse.Namespace) -> int:
     jobs = league_mod.jobs(suite, entrants)  # every run validated before anything is written
     output = args.output or Path("runs") / f"league-{suite.name}.parquet"
     check_writable(output, "-o")
-    outputs = {"--markdown": args.markdown, "--plot": args.plot, "--roa": args.roa}
-    for flag, path in outputs.items():
-        if path is not None:
-            check_writable(path, flag)
-            if flag != "--markdown":
-                need_matplotlib(flag, str(path))
+    if args.markdown is not None:
+        check_writable(args.markdown, "--markdown")
+    _distinct({"-o": output, "--markdown": args.markdown, "--plot": args.plot, "--roa": args.roa})
+    if args.plot is not None:  # the suffix names the format: checked now, as sweep does
+        need_matplotlib("--plot", str(args.plot))
+        args.plot = image_path(args.plot, "--plot")
+    if args.roa is not None:
+        need_matplotlib("--roa", str(args.roa))
+        args.roa = image_path(args.roa, "--roa")
+    with results.locked(output):  # one league or sweep at a time on a results file
+        league_mod.check_results_file(output, suite)
+        return _league(args, suite, entrants, jobs, output)
+
+
+def _distinct(paths: dict[str, Path | None]) -> None:
+    """Refuse two outputs that name one file: one would overwrite the other."""
+    seen: dict[Path, str] = {}
+    for flag, path in paths.items():
+        if path is None:
+            continue
+        key = Path(path).absolute().resolve()
+        if key in seen:
+            raise ScenarioError(
+                flag, str(path), f"is also the {seen[key]} output: name another file"
+            )
+        seen[key] = flag
+
+
+def _league(
+    args: argparse.Namespace, suite: Any, entrants: list[Any], jobs: list[Any], output: Path
+) -> int:
+    """Run the checked league on ``output`` (held), print its table, write what was asked."""
+    from segway_mj.progress import Progress
+    from segway_mj.studies import league as league_mod
+
     bar = Progress(len(jobs))
     with cluster(args.cluster) as client:
         rows, interrupted = league_mod.run_league(

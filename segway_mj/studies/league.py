@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import re
 import statistics
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
@@ -23,9 +24,8 @@ from typing import Any
 
 from segway_mj import scenario as scenario_mod
 from segway_mj.controllers.catalog import LAWS
-from segway_mj.outputs import atomic_output
 from segway_mj.scenario import SCENARIO_DIR, Scenario, ScenarioError
-from segway_mj.studies import results
+from segway_mj.studies import images, results
 
 SUITE_DIR = SCENARIO_DIR / "suites"
 DEFAULT_CONTROLLERS = tuple(LAWS)
@@ -122,27 +122,59 @@ def load_suite(ref: str | Path, directory: Path = SUITE_DIR) -> Suite:
 
 @dataclass(frozen=True)
 class Entrant:
-    """A controller in the league: a built-in law, ``module:Class``, or an overlay file of
-    tuned gains (``NAME.toml``, as ``segway-mj tune`` writes), shown as ``label``."""
+    """A controller in the league: a built-in law, ``module:Class``, or an overlay file
+    (``NAME.toml``: tuned gains as ``segway-mj tune`` writes them, or a ``module:Class``
+    with its ``[controller.custom]`` arguments), shown as ``label``."""
 
     label: str
     controller: str | None  # the --controller it runs as (None: the overlay says)
     overrides: tuple[str, ...] = ()
 
 
+LABEL_PATTERN = re.compile(r"[A-Za-z0-9_.+-]+")
+
+
+def _label(text: str, where: str) -> str:
+    if not LABEL_PATTERN.fullmatch(text):
+        raise ScenarioError(
+            where, text, "a label is letters, digits, '_', '.', '+' or '-' (it names the rows)"
+        )
+    return text
+
+
+def _overlay_entrant(item: str, label: str | None) -> Entrant:
+    """An overlay file as an entrant: its assignments, its ``label`` key (else its name)."""
+    assignments = scenario_mod.overlay_assignments(item)
+    own = [a for a in assignments if a.startswith("label=")]
+    assignments = [a for a in assignments if not a.startswith("label=")]
+    if not any(a.startswith("controller.type=") for a in assignments):
+        raise ScenarioError(item, "controller.type", "an overlay entrant names its law")
+    if own and label is None:
+        value = tomllib.loads(own[-1]).get("label")
+        if not isinstance(value, str):
+            raise ScenarioError(item, "label", "must be a string (the entrant's label)")
+        label = _label(value, f"{item}: label")
+    return Entrant(label or Path(item).stem, None, tuple(assignments))
+
+
 def parse_entrants(text: str) -> list[Entrant]:
-    """``--controllers ppc,lqr,my_law.py:Mine,tuned-pid.toml``."""
+    """``--controllers ppc,lqr,my_law.py:Mine,tuned-pid.toml,slow=my_law:Mine``: built-in
+    laws, ``module:Class`` (labelled by its class name), overlay files (labelled by their
+    ``label`` key, else their file name); ``LABEL=ENTRANT`` labels any of them."""
     out: list[Entrant] = []
     for item in (part.strip() for part in text.split(",")):
         if not item:
             raise ScenarioError("--controllers", text, "empty entry (comma-separated names)")
+        label: str | None = None
+        head, eq, rest = item.partition("=")
+        if eq and ":" not in head:
+            label, item = _label(head.strip(), "--controllers"), rest.strip()
         if item.endswith(".toml"):
-            assignments = scenario_mod.overlay_assignments(item)
-            if not any(a.startswith("controller.type=") for a in assignments):
-                raise ScenarioError(item, "controller.type", "an overlay entrant names its law")
-            out.append(Entrant(Path(item).stem, None, tuple(assignments)))
-        elif item in LAWS or ":" in item:
-            out.append(Entrant(item, item))
+            out.append(_overlay_entrant(item, label))
+        elif item in LAWS:
+            out.append(Entrant(label or item, item))
+        elif ":" in item:
+            out.append(Entrant(label or item.rpartition(":")[2], item))
         else:
             raise ScenarioError(
                 "--controllers",
@@ -151,7 +183,12 @@ def parse_entrants(text: str) -> list[Entrant]:
             )
     labels = [e.label for e in out]
     if len(set(labels)) != len(labels):
-        raise ScenarioError("--controllers", text, "a controller is listed twice")
+        dup = next(lab for lab in labels if labels.count(lab) > 1)
+        raise ScenarioError(
+            "--controllers",
+            text,
+            f"a controller is listed twice (label {dup!r}; give one another: LABEL=ENTRANT)",
+        )
     return out
 
 
@@ -163,7 +200,9 @@ class Job:
 
 
 def jobs(suite: Suite, entrants: Sequence[Entrant]) -> list[Job]:
-    """Every (controller, suite run) pair, each scenario loaded and checked."""
+    """Every (controller, suite run) pair, each scenario loaded and checked, and every
+    outside (``module:Class``) controller imported and built here, before any worker
+    starts: a bad entrant is one error, not a worker's traceback."""
     out = []
     for e in entrants:
         for r in suite.runs:
@@ -176,7 +215,31 @@ def jobs(suite: Suite, entrants: Sequence[Entrant]) -> list[Job]:
                     suite.source, r.label, f"with controller {e.label}: {exc}"
                 ) from None
             out.append(Job(e.label, r.label, sc))
+    check_outside_controllers(out)
     return out
+
+
+def check_outside_controllers(all_jobs: Sequence[Job]) -> None:
+    """Import and build each distinct ``module:Class`` controller of ``all_jobs`` once (its
+    ``[controller.custom]`` arguments included); a :class:`ControllerLoadError` names it."""
+    from segway_mj.controllers import ControllerLoadError
+    from segway_mj.sim import make_controller
+
+    built: set[str] = set()
+    for job in all_jobs:
+        spec = job.scenario.controller
+        if spec.type in LAWS or repr(spec) in built:
+            continue
+        try:
+            make_controller(job.scenario)
+        except ControllerLoadError:
+            raise
+        except Exception as exc:  # the user's constructor raised: their input, one line
+            raise ControllerLoadError(
+                f"controller {spec.type!r} (entrant {job.entrant}): building it failed: "
+                f"{type(exc).__name__}: {exc}"
+            ) from None
+        built.add(repr(spec))
 
 
 def run_job(job: Job) -> dict[str, Any]:
@@ -309,26 +372,77 @@ def stored_rows(output: Path) -> list[dict[str, Any]]:
     return results.stored_rows(output, _WHAT)
 
 
+_KEY_COLUMNS = ("controller", "scenario", "run_id")
+
+
+def check_results_file(output: Path, suite: Suite) -> None:
+    """Refuse, before any work, a results file (or stopped league's parts) this league
+    cannot merge into: not Parquet, a sweep's results, or the league of another suite."""
+    import pyarrow.parquet as pq
+
+    for path in results.stored_paths(output):
+        try:
+            schema = pq.read_schema(path)
+        except Exception as exc:
+            raise ScenarioError(str(path), "file", f"not a {_WHAT} ({exc})") from None
+        meta = schema.metadata or {}
+        if b"segway_mj.studies.sweep" in meta:
+            raise ScenarioError(
+                str(output), "-o", "holds a sweep's results, not a league's: choose another -o"
+            )
+        if path == output:
+            other = meta.get(b"segway_mj.league_suite")
+            if other is None:
+                raise ScenarioError(
+                    str(path), "file", f"not a {_WHAT} (no league suite in its metadata)"
+                )
+            if other.decode() != suite.name:
+                raise ScenarioError(
+                    str(output),
+                    "-o",
+                    f"holds the league of suite {other.decode()!r}, not {suite.name!r}: "
+                    "choose another -o",
+                )
+        if schema.names and not set(_KEY_COLUMNS) <= set(schema.names):
+            raise ScenarioError(
+                str(path), "file", f"not a {_WHAT} (no {', '.join(_KEY_COLUMNS)} columns)"
+            )
+
+
+def _key(row: dict[str, Any]) -> tuple[str, str, str]:
+    return (row["controller"], row["scenario"], row["run_id"])
+
+
 def merge(output: Path, suite: Suite, all_jobs: Sequence[Job]) -> list[dict[str, Any]]:
-    """Write ``output`` (atomically) from what it held and the parts, in league order, keep
-    only rows of these jobs, then drop the parts; returns the rows."""
+    """Write ``output`` (atomically) from what it held and the parts, then drop the parts;
+    returns this league's rows, in league order. Rows of other runs (earlier leagues on
+    the same file: other controllers, other gains) are kept, in the order the file held
+    them; this league's new rows follow in league order."""
     import pyarrow as pa
 
     order = {(j.entrant, j.run, scenario_id(j)): i for i, j in enumerate(all_jobs)}
-    seen: dict[tuple[str, str, str], dict[str, Any]] = {}
-    for r in stored_rows(output):
-        key = (r["controller"], r["scenario"], r["run_id"])
-        if key in order:
-            seen[key] = r
-    rows = [seen[k] for k in sorted(seen, key=order.__getitem__)]
-    table = pa.Table.from_pylist(rows) if rows else pa.table({})
+    paths = results.stored_paths(output)
+    kept: dict[tuple[str, str, str], dict[str, Any]] = {}
+    new: dict[tuple[str, str, str], dict[str, Any]] = {}
+    for path in paths:
+        for r in results._read(path, _WHAT).to_pylist():
+            target = kept if path == output or _key(r) in kept else new
+            target[_key(r)] = r
+    rank = lambda k: order.get(k, len(order))  # noqa: E731
+    every = [*kept.values(), *(new[k] for k in sorted(new, key=rank))]
+    if not every and not output.is_file():  # nothing ran: no empty results file
+        results.replace_parts_only(output)
+        return []
+    columns = list(dict.fromkeys(c for r in every for c in r))  # an error row has fewer
+    table = pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in every])
+    ours = [r for r in every if _key(r) in order]
     meta = {
         b"segway_mj.league_suite": suite.name.encode(),
-        b"segway_mj.complete": b"true" if len(rows) == len(all_jobs) else b"false",
+        b"segway_mj.complete": b"true" if len(ours) == len(all_jobs) else b"false",
         b"segway_mj.score": SCORE_DEFINITION.encode(),
     }
-    results.replace(output, table, meta)
-    return rows
+    results.replace(output, table if every else pa.table({}), meta)
+    return sorted(ours, key=lambda r: order[_key(r)])
 
 
 def scenario_id(job: Job) -> str:
@@ -352,7 +466,9 @@ def run_league(
     the next run resumes). Returns (rows, interrupted)."""
     done: set[tuple[str, str, str]] = set()
     if output is not None:
-        done = {(r["controller"], r["scenario"], r["run_id"]) for r in stored_rows(output)}
+        assert suite is not None
+        check_results_file(output, suite)  # before any work: a file it cannot merge into
+        done = {_key(r) for r in stored_rows(output)}
     todo = [j for j in all_jobs if (j.entrant, j.run, scenario_id(j)) not in done]
     rows: list[dict[str, Any]] = []
     interrupted = False
@@ -363,10 +479,11 @@ def run_league(
             if client is not None
             else _execute(todo, workers or os.cpu_count() or 1)
         )
-        for index, row in enumerate(rows_done, 1):
+        for row in rows_done:
             rows.append(row)
             if output is not None:
-                results.write_part(output, [row], index)
+                results.write_part(output, [row])  # the next free number: a killed
+                # league's parts stay until they are merged
             finished += 1
             if on_row is not None:
                 on_row(finished, len(all_jobs))
@@ -445,7 +562,8 @@ def _on_cluster(todo: Sequence[Job], client: Any) -> Iterator[dict[str, Any]]:
 
 
 def plot(rows: Sequence[dict[str, Any]], path: Path, title: str) -> None:
-    """Each controller's median figures side by side, one panel per metric (PNG)."""
+    """Each controller's median figures side by side, one panel per metric, in the format
+    ``path``'s suffix names (:func:`segway_mj.studies.images.image_path` checks it first)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -468,6 +586,4 @@ def plot(rows: Sequence[dict[str, Any]], path: Path, title: str) -> None:
         ax.set_title(label, fontsize=10)
         ax.grid(axis="x", alpha=0.3)
     fig.suptitle(title)
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    images.save(fig, path)
