@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from segway_mj import signals
 from segway_mj.cli.common import EXIT_OK, Subparsers, check_writable, cluster
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.scenario import ScenarioError
@@ -91,18 +92,27 @@ def _tuned(args: argparse.Namespace, suite: Any, output: Path, storage: str, cli
         shown = "infeasible (left rho1)" if value == tune_mod.INFEASIBLE else f"{value:.3f}"
         print(f"trial {number:4d}  score {shown:>22s}  best {best:.3f}", file=sys.stderr)
 
-    outcome = tune_mod.run(
-        args.controller,
-        suite,
-        trials=args.trials,
-        storage=storage,
-        study_name=args.study,
-        sampler=args.sampler,
-        seed=args.seed,
-        workers=args.workers,
-        on_trial=progress,
-        client=client,
-    )
+    try:
+        outcome = tune_mod.run(
+            args.controller,
+            suite,
+            trials=args.trials,
+            storage=storage,
+            study_name=args.study,
+            sampler=args.sampler,
+            seed=args.seed,
+            workers=args.workers,
+            on_trial=progress,
+            client=client,
+        )
+    except KeyboardInterrupt as exc:  # a stopped study writes no overlay: it is not done
+        code, name = signals.exit_code(exc)
+        print(
+            f"segway-mj: interrupted ({name}); the study keeps every finished trial (run "
+            f"again to resume); no overlay written to {output}",
+            file=sys.stderr,
+        )
+        return code
     tune_mod.write_overlay(output, args.controller, outcome, suite)
     print(
         f"study             {outcome.study_name} in {storage} ({outcome.trials} trials, "

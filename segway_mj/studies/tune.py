@@ -69,6 +69,38 @@ def _sampler(kind: str, seed: int) -> Any:
     return optuna.samplers.TPESampler(seed=seed)
 
 
+def resumed_seed(seed: int, held: int) -> int:
+    """The sampler's seed for a study of ``seed`` that already holds ``held`` trials (any
+    state): ``seed`` itself for a new study, else a seed drawn from both, so resumed trials
+    are new proposals and a resumed study is still reproducible."""
+    import numpy as np
+
+    if held == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, held]).generate_state(1)[0])
+
+
+def check_study(study: Any, name: str, suite: league.Suite, storage: str, study_name: str) -> None:
+    """Refuse a study that holds another law's or another suite's trials (its ``law`` and
+    ``suite`` user attributes; a study written before they were kept: its gains' names)."""
+    attrs = study.user_attrs
+    trials = study.get_trials(deepcopy=False)
+    if not trials and not attrs:
+        return
+    law, on = attrs.get("law"), attrs.get("suite")
+    if law is None:
+        keys = {k for t in trials for k in t.params}
+        if not keys <= {k for k, *_ in LAWS[name].tune}:
+            law = next((n for n, lw in LAWS.items() if keys <= {k for k, *_ in lw.tune}), "?")
+    if (law is not None and law != name) or (on is not None and on != suite.name):
+        raise ScenarioError(
+            storage,
+            f"study {study_name!r}",
+            f"holds the trials of {law or name!r} on suite {on or '?'!r}, not {name!r} on "
+            f"{suite.name!r}: choose another --study (or --storage)",
+        )
+
+
 def _defaults(name: str) -> dict[str, Any]:
     g = LAWS[name].gains()
     return {k: getattr(g, k) for k, *_ in LAWS[name].tune}
@@ -118,8 +150,16 @@ def run(
             direction="maximize",
             load_if_exists=True,
         )
-        if not study.get_trials(deepcopy=False):
+        held = study.get_trials(deepcopy=False)
+        check_study(study, name, suite, storage, study_name)
+        if not held:
+            study.set_user_attr("law", name)
+            study.set_user_attr("suite", suite.name)
             study.enqueue_trial(_defaults(name), user_attrs={"defaults": True})
+    # A resumed study's sampler is seeded anew from the seed and the trials it holds: the
+    # same seed would propose the gains of the first trials again.
+    if held:
+        study.sampler = _sampler(sampler, resumed_seed(seed, len(held)))
     complete = optuna.trial.TrialState.COMPLETE
     done = len(study.get_trials(deepcopy=False, states=(complete,)))
     todo = max(0, trials - done)
