@@ -122,10 +122,9 @@ def judge(run: RunResult, summary: Summary | None = None) -> Verdict:
     if ex.max_peak_abs_tau is not None and not s.peak_abs_tau <= ex.max_peak_abs_tau:
         failures.append(f"peak |tau| {s.peak_abs_tau:.1f} N·m > {ex.max_peak_abs_tau:.1f} N·m")
     if ex.max_settle_time is not None and not s.settle_time <= ex.max_settle_time:
-        settle = "never" if math.isinf(s.settle_time) else f"{s.settle_time:.3f} s"
+        settle = "never ≤" if math.isinf(s.settle_time) else f"{s.settle_time:.3f} s >"
         failures.append(
-            f"settle time {settle} > {ex.max_settle_time:.3f} s "
-            f"(band {deg(ex.settle_band):.2f} deg)"
+            f"settle time {settle} {ex.max_settle_time:.3f} s (band {deg(ex.settle_band):.2f} deg)"
         )
     if ex.max_final_abs_v is not None and not abs(s.final_v) <= ex.max_final_abs_v:
         failures.append(f"final |v| {abs(s.final_v):.3f} m/s > {ex.max_final_abs_v:.3f} m/s")

@@ -63,6 +63,8 @@ def _probe(folder: Path) -> str | None:
     ignores permission bits, a read-only mount does not)."""
     try:
         fd, name = tempfile.mkstemp(prefix=".segway-mj-probe-", dir=folder)
+    except FileNotFoundError as exc:  # a folder that exists but takes no files: /proc, /sys
+        return f"{folder} takes no new files ({exc.strerror or exc})"
     except OSError as exc:
         return str(exc.strerror or exc)
     os.close(fd)

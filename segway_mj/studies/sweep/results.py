@@ -171,8 +171,11 @@ def expect_failures(s: RunSummary | Mapping[str, Any], expect: Expect) -> list[s
             f"peak |tau| {r['peak_abs_tau']:.1f} N·m > {expect.max_peak_abs_tau:.1f} N·m"
         )
     if expect.max_settle_time is not None and not r["settle_time"] <= expect.max_settle_time:
+        settle = (
+            "never ≤" if math.isinf(r["settle_time"]) else f"{r['settle_time']:.3f} s >"
+        )  # a run that never settled has no settle time to compare
         failures.append(
-            f"settle time {r['settle_time']:.3f} s > {expect.max_settle_time:.3f} s "
+            f"settle time {settle} {expect.max_settle_time:.3f} s "
             f"(band {deg(expect.settle_band):.2f} deg)"
         )
     if expect.max_final_abs_v is not None and not abs(r["final_v"]) <= expect.max_final_abs_v:
@@ -193,7 +196,7 @@ def expect_columns(r: Mapping[str, Any], expect: Expect) -> dict[str, Any]:
     }
 
 
-_FAILURE_KIND = re.compile(r"(.*?)(?: at t = | [-\d(]|$)")
+_FAILURE_KIND = re.compile(r"(.*?)(?: at t = | never | [-\d(]|$)")
 
 
 def failure_kinds(r: Mapping[str, Any]) -> list[str]:
