@@ -763,3 +763,24 @@ def test_a_short_sweep_is_one_chunk_and_its_part_becomes_the_results_file(tmp_pa
     assert meta["segway_mj.runs"] == "9"
     assert [r["run_id"] for r in rows] == [r["run_id"] for r in rows2]
     same(result["rows"], again["rows"])
+
+
+def test_a_run_that_never_settled_reads_never_in_the_reasons_and_the_summary() -> None:
+    """A settle time that is infinite is 'never ≤ bound', and the summary counts it as a
+    missed settle time (it read 'settle time inf s > in N')."""
+    from segway_mj.scenario import Expect
+
+    expect = Expect(max_settle_time=4.0)
+    row = {
+        "diverged": False, "status": "completed", "envelope_kept": True, "settle_time": math.inf,
+        "max_abs_theta": 0.1, "final_theta": 0.0, "peak_abs_tau": 10.0, "final_v": 0.0,
+        "reason": "", "failure_time": math.nan,
+    }  # fmt: skip
+    failures = sweep_mod.expect_failures(row, expect)
+    assert failures == ["settle time never ≤ 4.000 s (band 1.00 deg)"]
+    assert sweep_mod.failure_kinds({"expect_failures": failures[0]}) == ["settle time"]
+    slow = {**row, "settle_time": 5.0}
+    assert sweep_mod.expect_failures(slow, expect)[0].startswith("settle time 5.000 s > 4.000 s")
+    assert sweep_mod.failure_kinds({"expect_failures": "; ".join(failures * 2)}) == [
+        "settle time", "settle time"
+    ]  # fmt: skip

@@ -9,6 +9,7 @@ import sqlite3
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 from reliability import FINISH_S, kill_quietly, popen, wait_for
@@ -107,6 +108,7 @@ def test_a_stopped_study_resumes_and_keeps_every_finished_trial(small_suite, tmp
         states = {s for (s,) in db.execute("SELECT state FROM trials")}
     assert states <= {"COMPLETE", "FAIL"}, states
     assert not (tmp_path / "t.toml").exists()  # no overlay from a stopped study
+    assert b"no overlay written" in err  # and it says so
     more = len(kept) + 2
     done = subprocess.run([*cmd, "--trials", str(more)], env=env, cwd=tmp_path,
                           capture_output=True, timeout=2 * FINISH_S)  # fmt: skip
@@ -114,6 +116,58 @@ def test_a_stopped_study_resumes_and_keeps_every_finished_trial(small_suite, tmp
     final = _complete_trials(db_path)
     assert len(final) == more
     assert final[: len(kept)] == kept  # nothing lost or changed
+
+
+TINY = """description = "one short run"
+[[run]]
+scenario = "paper-fig6a"
+set = ["duration_s=1.0"]
+"""
+
+
+def _trials(db: Path, study: str) -> list[Any]:
+    import optuna
+
+    loaded = optuna.load_study(study_name=study, storage=f"sqlite:///{db}")
+    return loaded.get_trials(deepcopy=False)
+
+
+def test_a_study_of_another_law_or_suite_is_refused(tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny.toml").write_text(TINY, encoding="utf-8")
+    (tmp_path / "other.toml").write_text(TINY, encoding="utf-8")
+    db = tmp_path / "study.db"
+    common = ["--trials", "1", "--storage", f"sqlite:///{db}", "--study", "s"]
+    assert main(["tune", "pid", "--suite", "tiny.toml", *common, "-o", "pid.toml"]) == 0
+    capsys.readouterr()
+    (held,) = _trials(db, "s")
+    for argv, needle in (
+        (["tune", "lqr", "--suite", "tiny.toml"], "holds the trials of 'pid' on suite 'tiny'"),
+        (["tune", "pid", "--suite", "other.toml"], "not 'pid' on 'other'"),
+    ):
+        assert main([*argv, *common, "-o", "x.toml"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "study 's'" in err and needle in err, err
+        assert not (tmp_path / "x.toml").exists()
+    assert [t.params for t in _trials(db, "s")] == [held.params]  # nothing ran, nothing lost
+
+
+def test_a_resumed_study_proposes_new_gains(tmp_path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny.toml").write_text(TINY, encoding="utf-8")
+    db = tmp_path / "study.db"
+    args = ["tune", "pid", "--suite", "tiny.toml", "--storage", f"sqlite:///{db}", "--seed", "3"]
+    assert main([*args, "--trials", "2"]) == 0
+    assert main([*args, "--trials", "3"]) == 0  # resumed: one more trial
+    trials = _trials(db, "pid-tiny")
+    assert len(trials) == 3 and trials[0].user_attrs.get("defaults")
+    assert trials[2].params != trials[1].params  # not the first proposal again
+    # Reproducible: a fresh study stopped and resumed at the same point proposes the same.
+    db2 = tmp_path / "again.db"
+    again = [*args[:-4], "--storage", f"sqlite:///{db2}", "--seed", "3"]
+    assert main([*again, "--trials", "2"]) == 0 and main([*again, "--trials", "3"]) == 0
+    assert [t.params for t in _trials(db2, "pid-tiny")] == [t.params for t in trials]
+    assert tune.resumed_seed(3, 0) == 3 and tune.resumed_seed(3, 2) != tune.resumed_seed(3, 3)
 
 
 @pytest.mark.parametrize(
