@@ -62,7 +62,7 @@ def test_league_rows_equal_single_runs_and_a_bad_controller_ranks_last(tmp_path,
     rows, interrupted = league.run_league(league.jobs(suite, entrants), workers=2)
     assert not interrupted and len(rows) == 6
     for row in rows:
-        if row["controller"] == "weak_law.py:Weak":
+        if row["controller"] == "Weak":  # a module:Class is labelled by its class name
             continue
         base, sets = (
             ("paper-fig6a", ["duration_s=4.0"])
@@ -75,12 +75,12 @@ def test_league_rows_equal_single_runs_and_a_bad_controller_ranks_last(tmp_path,
             assert row[key] == value or (math.isnan(row[key]) and math.isnan(value)), key
         assert row["status"] == run.status
     table = league.standings(rows)
-    assert table[-1]["controller"] == "weak_law.py:Weak"
+    assert table[-1]["controller"] == "Weak"
     assert table[-1]["balanced"] == 0 and table[-1]["score"] == 0.0
-    weak = [r for r in rows if r["controller"] == "weak_law.py:Weak"]
+    weak = [r for r in rows if r["controller"] == "Weak"]
     assert all(r["status"] == "diverged" and r["reason"].startswith("fell") for r in weak)
     text = league.markdown(suite, rows)
-    assert text.index("| pid |") < text.index("| weak_law.py:Weak |")
+    assert text.index("| pid |") < text.index("| Weak |")
     assert league.SCORE_DEFINITION[1:40] in text
 
 

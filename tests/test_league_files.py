@@ -220,3 +220,31 @@ def test_a_second_study_on_a_results_file_in_use_is_refused(place: Path) -> None
     assert not lock.exists()
     # Free again: the next one runs.
     assert _league("--controllers", "pid", "-o", str(out)) == 0
+
+
+@pytest.mark.parametrize(
+    ("flag", "target", "needle"),
+    [
+        ("--markdown", "/proc/version", "cannot write there: /proc takes no new files"),
+        ("--markdown", "/dev/null", "is a device, not a regular file"),
+        ("--markdown", "adir", "is a directory, not a regular file"),
+        ("--markdown", "fifo", "is a FIFO, not a regular file"),
+        ("--markdown", "L.parquet", "is also the -o output"),
+        ("--plot", "L.parquet", "is also the -o output"),
+        ("-o", "afile/L.parquet", "afile is not a directory"),
+    ],
+)
+def test_a_league_output_that_cannot_be_written_is_one_line_before_any_run(
+    place: Path, capsys, monkeypatch, flag: str, target: str, needle: str
+) -> None:
+    import os
+
+    (place / "adir").mkdir()
+    os.mkfifo(place / "fifo")
+    (place / "afile").write_text("a file")
+    monkeypatch.setattr(league, "run_job", lambda job: pytest.fail("a run started"))
+    args = ["-o", "L.parquet"] if flag != "-o" else []
+    assert _league("--controllers", "pid", *args, flag, target) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{flag}: {target}" in err and needle in err, err
+    assert not (place / "L.parquet").exists()
