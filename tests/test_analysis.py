@@ -96,3 +96,18 @@ def test_analyze_prints_and_plots(tmp_path, capsys):
 def test_every_linear_law_is_stable_with_margin_on_the_nominal_plant(name):
     a = analyze(scenario.load("paper-fig6a", controller=name))
     assert a.stable and a.phase_margin > 30.0 and a.delay_margin > 0.01
+
+
+@pytest.mark.parametrize("name", ["bode.xyz", "bode"])
+def test_a_bode_plot_whose_suffix_names_no_format_is_refused_first(tmp_path, capsys, name):
+    argv = ["analyze", "paper-fig2", "--controller", "lqr", "--plot", str(tmp_path / name)]
+    assert main(argv) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count("\n") == 1 and "the suffix names the image format" in captured.err
+    assert captured.out == "" and not list(tmp_path.iterdir())  # refused before the analysis
+
+
+def test_a_bode_plot_is_written_in_the_format_its_suffix_names(tmp_path, capsys):
+    out = tmp_path / "bode.svg"
+    assert main(["analyze", "paper-fig2", "--controller", "lqr", "--plot", str(out)]) == 0
+    assert out.read_text(encoding="utf-8").lstrip().startswith("<?xml")
