@@ -29,7 +29,9 @@ from __future__ import annotations
 
 import ctypes
 import math
+import numbers
 import threading
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -147,28 +149,37 @@ def _take_rng(episode: Episode) -> None:
     _rng.owner = episode
 
 
-def weights(given: dict[str, float] | None) -> np.ndarray:
+def weights(given: Mapping[str, float] | None) -> np.ndarray:
     """The reward weights (defaults, overridden by ``given``) as the array ``step_reward``
-    takes; an unknown name is a ValueError naming it."""
+    takes; an unknown name is a ValueError naming it, and so is a value that is not a
+    finite number (a TypeError if ``given`` is not a dict)."""
     w = dict(REWARD_WEIGHTS)
+    if given is not None and not isinstance(given, Mapping):
+        raise TypeError(f"reward_weights must be a dict, got {type(given).__name__} {given!r}")
     for name, value in (given or {}).items():
         if name not in w:
             raise ValueError(f"reward_weights: unknown weight {name!r} (known: {', '.join(w)})")
-        if not (isinstance(value, (int, float)) and math.isfinite(value)):
+        if not (_is_real(value) and math.isfinite(value)):
             raise ValueError(f"reward_weights: {name} must be a finite number, got {value!r}")
         w[name] = float(value)
     return np.array([w[k] for k in REWARD_WEIGHTS], dtype=float)
 
 
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 def torque_scale_of(scenario: Scenario, torque_scale: float | None) -> float:
     """The torque an action of 1 means, N·m: the motor limit where the plant has one, else
-    ``torque_scale`` (default 400 N·m, the paper's peak-torque bound)."""
+    ``torque_scale`` (default 400 N·m, the paper's peak-torque bound). A ``torque_scale``
+    given is checked either way: a finite number > 0."""
+    if torque_scale is not None and not _is_real(torque_scale):
+        raise TypeError(f"torque_scale must be a number (N·m) or None, got {torque_scale!r}")
+    if torque_scale is not None and not (math.isfinite(torque_scale) and torque_scale > 0):
+        raise ValueError(f"torque_scale must be a finite number > 0 N·m, got {torque_scale!r}")
     if math.isfinite(scenario.plant.tau_max):
         return float(scenario.plant.tau_max)
-    scale = 400.0 if torque_scale is None else float(torque_scale)
-    if not (math.isfinite(scale) and scale > 0):
-        raise ValueError(f"torque_scale must be a finite number > 0 N·m, got {torque_scale!r}")
-    return scale
+    return 400.0 if torque_scale is None else float(torque_scale)
 
 
 def build_plant(scenario: Scenario) -> Any:

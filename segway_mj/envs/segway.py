@@ -32,7 +32,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from segway_mj.envs import core
+from segway_mj.envs import checks, core
 from segway_mj.native import kernel as kn
 from segway_mj.scenario import Initial, Scenario
 
@@ -51,18 +51,6 @@ _INITIAL_KEYS = {
     "x_m": ("x", float),
     "v_m_s": ("v", float),
 }
-
-
-def check_ranges(ranges: Mapping[str, Any], known: Mapping[str, Any], what: str) -> None:
-    """Each range a (low, high) pair of finite numbers, low ≤ high, under a known key."""
-    for key, pair in ranges.items():
-        if key not in known:
-            raise ValueError(f"{what}: unknown key {key!r} (known: {', '.join(known)})")
-        ok = isinstance(pair, (tuple, list)) and len(pair) == 2
-        if not ok or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in pair):
-            raise ValueError(f"{what}.{key}: must be a (low, high) pair of numbers, got {pair!r}")
-        if pair[0] > pair[1]:
-            raise ValueError(f"{what}.{key}: low {pair[0]!r} > high {pair[1]!r}")
 
 
 def draw(
@@ -96,6 +84,11 @@ def load_scenario(scenario: Scenario | str, overrides: Mapping[str, Any]) -> Sce
     return load(scenario, dict(overrides))
 
 
+def _loader(scenario: str, overrides: Mapping[str, Any]) -> checks.Loader:
+    """Loads ``scenario`` again with ``overrides`` and more dotted ``--set`` keys."""
+    return lambda more: load_scenario(scenario, {**overrides, **more})
+
+
 class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
     """The scenario ``scenario`` (a name, a TOML file or a :class:`Scenario`), with
     ``overrides`` as dotted ``--set`` keys (``**{"plant.m": 40}``). See the module."""
@@ -116,14 +109,22 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode: this environment does not render ({render_mode!r})")
+        self.randomize = checks.flag(randomize, "randomize")
         self.base = load_scenario(scenario, overrides)
         self.torque_scale = core.torque_scale_of(self.base, torque_scale)
-        self.initial_ranges = dict(INITIAL_RANGES if initial_ranges is None else initial_ranges)
-        self.plant_ranges = dict(plant_ranges or {})
-        check_ranges(self.initial_ranges, _INITIAL_KEYS, "initial_ranges")
+        given = INITIAL_RANGES if initial_ranges is None else initial_ranges
+        self.initial_ranges = checks.ranges(given, _INITIAL_KEYS, "initial_ranges")
         fields = {f.name: f for f in dataclasses.fields(self.base.plant)}
-        check_ranges(self.plant_ranges, fields, "plant_ranges")
-        self.randomize = randomize
+        self.plant_ranges = checks.ranges(plant_ranges, fields, "plant_ranges")
+        # Every reset draws a start and a plant the scenario accepts (checks.ends).
+        loader = None if isinstance(scenario, Scenario) else _loader(scenario, overrides)
+        checks.ends(
+            self.base,
+            loader,
+            self.initial_ranges,
+            self.plant_ranges,
+            default_initial=initial_ranges is None,
+        )
         self.weights = core.weights(reward_weights)
         # The kernel stops a run whose state passes MAX_STATE: every observation is inside.
         big = kn.MAX_STATE
@@ -142,7 +143,8 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        randomize = bool((options or {}).get("randomize", self.randomize))
+        opts = checks.mapping(options, "options")
+        randomize = checks.flag(opts.get("randomize", self.randomize), 'options["randomize"]')
         sc = self.base
         if randomize:
             sc = draw(self.base, self.np_random, self.initial_ranges, self.plant_ranges)
@@ -154,7 +156,8 @@ class SegwayEnv(gym.Env[np.ndarray, np.ndarray]):
         ep = self._episode
         if ep is None:
             raise RuntimeError("call reset() before step()")
-        a = min(max(float(np.asarray(action, dtype=np.float64).reshape(-1)[0]), -1.0), 1.0)
+        given = checks.action(action, (1,))
+        a = min(max(float(given[0]), -1.0), 1.0)
         tau = self.torque_scale * a
         end = ep.advance(tau)
         st = ep.st

@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit
 
-from segway_mj.envs import core
+from segway_mj.envs import checks, core
 from segway_mj.envs.segway import SegwayEnv
 from segway_mj.native import kernel as kn
 from segway_mj.pipeline.mjapi import timers_off
@@ -102,7 +102,9 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         scenario: Scenario | str = "paper-fig2",
         **kwargs: Any,
     ) -> None:
-        if not (isinstance(num_envs, int) and num_envs >= 1):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int):
+            raise TypeError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         self.num_envs = num_envs
         # The single env validates the arguments and holds the ranges, scale and weights;
@@ -169,6 +171,7 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         seed: int | list[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        options = dict(checks.mapping(options, "options")) or None
         super().reset(seed=seed if isinstance(seed, int) else None)
         if seed is None or isinstance(seed, int):
             seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
@@ -188,10 +191,11 @@ class SegwayVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if self._wss is None or not self._started:
             raise RuntimeError("call reset() before step()")
+        # Checked before any autoreset: a refused action changes nothing.
+        a = checks.action(actions, (self.num_envs, 1), "actions")[:, 0].copy()
         resetting = self._autoreset.copy()
         for r in np.flatnonzero(resetting):
             self._restart(int(r), None, None)
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)[:, 0].copy()
         active = ~resetting
         if self.noisy:  # one sub-env per call, each with its own noise stream (core)
             for i in range(self.num_envs):
