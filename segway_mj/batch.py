@@ -91,9 +91,10 @@ def error_summary(reason: str) -> RunSummary:
 
 
 def is_compiled(sc: Scenario) -> bool:
-    """Whether the scenario's controller runs natively in a sweep: ppc, lqr, and a
-    ``module:Class`` whose class offers ``compiled()`` (and does not override it away),
-    under a compiled estimator (a ``module:Class`` estimator runs from Python)."""
+    """Whether the scenario's controller runs natively in a sweep: a built-in law that is
+    compiled (:data:`~segway_mj.controllers.catalog.LAWS`), and a ``module:Class`` (imported
+    here: that runs its module) whose class offers ``compiled()`` (and does not override it
+    away), under a compiled estimator (a ``module:Class`` estimator runs from Python)."""
     if ":" in sc.estimator.type:
         return False
     if sc.controller.type in LAWS:

@@ -122,14 +122,19 @@ class ControllerLoadError(ValueError):
 
 
 def load_controller_class(ref: str) -> type:
-    """Import ``package.module:Class`` or ``path/to/file.py:Class``.
+    """Import ``package.module:Class`` or ``path/to/file.py:Class`` (that runs the module's
+    code); a name without ``:`` is refused with the built-in laws listed (the catalog's).
 
     The current directory is searched first, so a file ``my_pd.py`` next to the user
     loads as ``my_pd:PD``.
     """
     module_name, sep, class_name = ref.partition(":")
     if not sep or not module_name or not class_name:
-        raise ControllerLoadError(f"controller {ref!r}: expected 'ppc', 'lqr' or 'module:Class'")
+        from segway_mj.controllers.catalog import LAWS
+
+        raise ControllerLoadError(
+            f"controller {ref!r}: expected a built-in law ({', '.join(LAWS)}) or 'module:Class'"
+        )
     try:
         if module_name.endswith(".py"):
             path = Path(module_name).resolve()

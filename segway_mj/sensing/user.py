@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 from segway_mj.controllers.base import ControllerLoadError, load_controller_class
-from segway_mj.scenario import EstimatorSpec
+from segway_mj.scenario import ESTIMATOR_TYPES, EstimatorSpec
 
 
 @runtime_checkable
@@ -36,6 +36,11 @@ class Estimator(Protocol):
 
 def make_estimator(spec: EstimatorSpec) -> Any:
     """The scenario's ``module:Class`` estimator, built with ``[estimator.custom]``."""
+    if ":" not in spec.type:  # a built-in estimator is a stage, not a class
+        raise ControllerLoadError(
+            f"estimator {spec.type!r}: expected 'module:Class' (the built-in ones, "
+            f"{', '.join(ESTIMATOR_TYPES)}, are stages of the pipeline)"
+        )
     try:
         cls = load_controller_class(spec.type)
     except ControllerLoadError as exc:

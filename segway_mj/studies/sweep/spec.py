@@ -92,7 +92,12 @@ def load(ref: str | Path) -> Sweep:
         raise ScenarioError(source, "chunk", "must be an integer >= 1 (runs stepped together)")
     controller = raw.get("controller")
     if controller is not None and not isinstance(controller, str):
-        raise ScenarioError(source, "controller", "must be 'ppc' or 'lqr'")
+        raise ScenarioError(
+            source,
+            "controller",
+            f"must be a built-in law ({', '.join(scenario_mod.BUILTIN_CONTROLLERS)}) or "
+            f"'module:Class', got {controller!r}",
+        )
     # The name is the results file's (runs/NAME.parquet): no '/' or '..' out of runs/.
     name = scenario_mod.check_name(raw.get("name", path.stem), source)
     return Sweep(
