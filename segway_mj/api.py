@@ -121,7 +121,8 @@ def run(
     """Run ``scenario`` (a :class:`Scenario`, or a name/path loaded as is) once.
 
     ``controller``: None for the scenario's own, a built-in law's name (``"lqr"``) or
-    ``"module:Class"``, or a controller object (anything :class:`Controller` describes).
+    ``"module:Class"`` (imported: that runs its module's code), or a controller object
+    (anything :class:`Controller` describes).
     """
     from segway_mj.sim import simulate
 
@@ -141,7 +142,8 @@ def sweep(spec: str | Path, *, output: str | Path | None = None, workers: int = 
     results table (one row per run, the columns of ``segway-mj sweep``'s Parquet file).
 
     ``output``: the Parquet file to keep (and resume from); by default a temporary one.
-    ``workers``: 0 one per core, 1 sequential.
+    ``workers``: 0 one per core, 1 sequential. A ``module:Class`` controller or estimator the
+    sweep names is imported (that runs its module's code), as by ``segway-mj sweep``.
     """
     from segway_mj.studies import sweep as sweep_mod
 
@@ -166,7 +168,8 @@ def league(
     """Run every controller on every run of ``suite`` (a name in ``scenarios/suites`` or a
     TOML file) and return the league's rows (one per controller and suite run, the columns
     of ``segway-mj league``'s table). ``controllers``: ``"ppc,lqr"`` or a list of built-in
-    laws, ``module:Class`` names and tuned-gain overlays, as ``--controllers`` takes them.
+    laws, ``module:Class`` names (imported: that runs their code) and tuned-gain overlays,
+    as ``--controllers`` takes them.
     Rank them with :func:`segway_mj.studies.league.standings` (``df.to_dict("records")``).
     """
     from segway_mj.studies import league as league_mod
