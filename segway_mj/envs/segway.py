@@ -20,6 +20,10 @@ r"""``SegwayMJ-v0``: any scenario as a Gymnasium environment, one step per contr
   ``randomize=False`` (or ``options={"randomize": False}``) the episode starts from the
   scenario's own initial state and plant, and the env then reproduces ``segway-mj run`` of
   the scenario driven by the same torques bit for bit (``info["tau_cmd"]`` has each one).
+- **Checks** (:mod:`segway_mj.envs.checks`): every argument at construction, the ranges
+  against the scenario's own rules at each corner (so every reset is a valid start), and
+  the action in ``step`` (the action space's shape, finite), with a ``TypeError`` or
+  ``ValueError`` naming the argument.
 """
 
 from __future__ import annotations
