@@ -29,41 +29,74 @@ def read_log(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, dict[st
 
     The file must be finished (have a summary); run :func:`recover` on one that is not.
     """
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
-
-    with _open_input(path) as f:
-        try:
-            reader = make_reader(f)
-            payloads = [m.data for _, _, m in reader.iter_messages(topics=[STATE_TOPIC])]
-            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except (McapError, EOFError, ValueError, struct.error) as exc:
-            raise LogError(
-                f"{path}: not a finished MCAP file ({exc}); try segway-mj recover"
-            ) from None
-    return decode_rows(payloads), meta
+    payloads, meta, _ = _read(path, (STATE_TOPIC,))
+    return decode_rows(payloads[STATE_TOPIC]), meta
 
 
 def read_signals(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Read ``/segway/signals`` back as columns, plus their units ({} if the run had none)."""
+    payloads, _, units = _read(path, (SIGNALS_TOPIC,))
+    if units is None:
+        return {}, {}
+    return decode_rows(payloads[SIGNALS_TOPIC], tuple(units), SIGNALS_TYPE), units
+
+
+def read_run(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, dict[str, str]]]:
+    """Every column of a logged run: ``/segway/state``'s, then ``/segway/signals``' (the
+    columns a sink got while the run ran), plus the file's metadata records, in one read.
+
+    A :class:`LogError` if the two topics disagree on the number of rows (a recovered log's
+    topics are cut to the rows both have: its last block may have lost one of them).
+    """
+    payloads, meta, units = _read(path, (STATE_TOPIC, SIGNALS_TOPIC))
+    state = payloads[STATE_TOPIC]
+    signals = payloads[SIGNALS_TOPIC]
+    if units is not None and len(signals) != len(state):
+        if "recovered" not in meta:
+            raise LogError(
+                f"{path}: {STATE_TOPIC} has {len(state)} rows but {SIGNALS_TOPIC} "
+                f"{len(signals)}: not a log segway-mj finished"
+            )
+        n = min(len(state), len(signals))
+        state, signals = state[:n], signals[:n]
+    cols = decode_rows(state)
+    if units is not None:
+        cols.update(decode_rows(signals, tuple(units), SIGNALS_TYPE))
+    return cols, meta
+
+
+def _read(
+    path: str | Path, topics: tuple[str, ...]
+) -> tuple[dict[str, list[bytes]], dict[str, dict[str, str]], dict[str, str] | None]:
+    """The payloads of ``topics`` in ``path``, its metadata records, and the units of its
+    ``/segway/signals`` channel (None without one); a :class:`LogError` if the file is not
+    a finished MCAP file or its signals' units are not the writer's."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
     with _open_input(path) as f:
         try:
             reader = make_reader(f)
-            payloads = [m.data for _, _, m in reader.iter_messages(topics=[SIGNALS_TOPIC])]
+            payloads: dict[str, list[bytes]] = {topic: [] for topic in topics}
+            for _, channel, m in reader.iter_messages(topics=list(topics)):
+                payloads[channel.topic].append(m.data)
+            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             summary = reader.get_summary()
             channels = summary.channels.values() if summary is not None else ()
-            channel = next((c for c in channels if c.topic == SIGNALS_TOPIC), None)
+            signals = next((c for c in channels if c.topic == SIGNALS_TOPIC), None)
         except (McapError, EOFError, ValueError, struct.error) as exc:
             raise LogError(
                 f"{path}: not a finished MCAP file ({exc}); try segway-mj recover"
             ) from None
-    if channel is None:
-        return {}, {}
-    units = json.loads(channel.metadata["units"])
-    return decode_rows(payloads, tuple(units), SIGNALS_TYPE), units
+    if signals is None:
+        return payloads, meta, None
+    try:
+        units = json.loads(signals.metadata["units"])
+    except (KeyError, ValueError):
+        units = None
+    if not isinstance(units, dict) or not all(isinstance(k, str) for k in units):
+        raise LogError(f"{path}: {SIGNALS_TOPIC} has no units table of its signals")
+    return payloads, meta, units
 
 
 def _open_input(path: str | Path) -> IO[bytes]:
