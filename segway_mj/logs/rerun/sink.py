@@ -130,6 +130,22 @@ class RerunSink:
                 self._guard(stream, end, self._rename, stream)
         self._streams = []
 
+    def abandon(self) -> None:
+        """End every output unfinished (what fed them failed): a file's partial is deleted,
+        so no recording gets its final name, and ``rrd`` is set to None."""
+        streams, self._streams = self._streams, []
+        for stream in streams:
+            # Let go on a thread of its own, as a failed stream is: a stuck sink cannot hang.
+            done = threading.Thread(target=_let_go, args=(stream.rec,), daemon=True)
+            done.start()
+            done.join(FLUSH_TIMEOUT_S)
+            if done.is_alive():
+                rr.unregister_shutdown()
+            if stream.partial is not None:
+                with contextlib.suppress(OSError):
+                    stream.partial.unlink()
+        self.rrd = None
+
     # -- failures
 
     def _guard(self, stream: _Stream, t: float, action: Callable[..., object], *args: Any) -> bool:
