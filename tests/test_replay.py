@@ -178,7 +178,7 @@ def test_a_truncated_log_is_one_error_line(noisy: Path, tmp_path: Path) -> None:
 
 
 def test_signals_replay_into_their_panels(noisy: Path, tmp_path: Path) -> None:
-    rrd = tmp_path / "x.rrd"
+    rrd = tmp_path / "new" / "x.rrd"  # a folder that is not there yet is made
     assert run_cli("replay", noisy, "--rrd", rrd) == 0
     cols, _ = read_run(noisy)
     got = contents(rrd)

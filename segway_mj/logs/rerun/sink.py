@@ -107,7 +107,7 @@ class RerunSink:
             rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
             stream = _Stream(rec, 1, str(self.rrd), partial)
             self._streams.append(stream)
-            self._guard(stream, 0.0, rec.set_sinks, rr.FileSink(str(partial)))
+            self._guard(stream, 0.0, self._open_file, rec, partial)
         for stream in list(self._streams):
             self._guard(stream, 0.0, self._start, stream.rec, scenario, metadata)
         self._t0 = time.monotonic()
@@ -192,6 +192,12 @@ class RerunSink:
         rec.send_blueprint(blueprint(scenario), make_active=True, make_default=True)
         log_scene(rec, scenario, self.parts)
         log_styles(rec, scenario, metadata, self.panels)
+
+    def _open_file(self, rec: Any, partial: Path) -> None:
+        # The folder may not be there yet (``--rrd new/run.rrd``: checked as one that can be
+        # created, not created before).
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        rec.set_sinks(rr.FileSink(str(partial)))
 
     def _send_block(self, stream: _Stream, block: dict[str, np.ndarray]) -> None:
         every = stream.every
