@@ -208,3 +208,20 @@ def test_a_replay_stopped_midway_leaves_no_recording(tmp_path: Path) -> None:
     assert proc.returncode != 0, stdout
     assert "interrupted" in stderr and "Traceback" not in stderr, stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.mcap"]  # no .rrd, no .partial
+
+
+def test_a_recovered_log_replays_the_rows_both_topics_kept(noisy: Path, tmp_path: Path) -> None:
+    from segway_mj.logs.mcap.read import recover
+
+    cut, fixed, rrd = tmp_path / "cut.mcap", tmp_path / "fixed.mcap", tmp_path / "x.rrd"
+    cut.write_bytes(noisy.read_bytes()[: int(noisy.stat().st_size * 0.6)])
+    kept = recover(cut, fixed)
+    assert 0 < kept[SIGNALS_TOPIC] < 3000
+    assert run_cli("replay", fixed, "--rrd", rrd) == 0
+    cols, _ = read_run(fixed)
+    assert (
+        len(cols["t"]) == len(cols["est_theta"]) == min(kept["/segway/state"], kept[SIGNALS_TOPIC])
+    )
+    got = contents(rrd)
+    assert len(got[("/plots/estimate/tilt", "Scalars:scalars")]) == len(cols["t"])
+    assert len(got[("/plots/theta", "Scalars:scalars")]) == len(cols["t"])
