@@ -107,7 +107,7 @@ class RerunSink:
             rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
             stream = _Stream(rec, 1, str(self.rrd), partial)
             self._streams.append(stream)
-            self._guard(stream, 0.0, rec.set_sinks, rr.FileSink(str(partial)))
+            self._guard(stream, 0.0, self._open_file, rec, partial)
         for stream in list(self._streams):
             self._guard(stream, 0.0, self._start, stream.rec, scenario, metadata)
         self._t0 = time.monotonic()
@@ -129,6 +129,22 @@ class RerunSink:
             if self._guard(stream, end, self._finish, stream.rec, status, events):
                 self._guard(stream, end, self._rename, stream)
         self._streams = []
+
+    def abandon(self) -> None:
+        """End every output unfinished (what fed them failed): a file's partial is deleted,
+        so no recording gets its final name, and ``rrd`` is set to None."""
+        streams, self._streams = self._streams, []
+        for stream in streams:
+            # Let go on a thread of its own, as a failed stream is: a stuck sink cannot hang.
+            done = threading.Thread(target=_let_go, args=(stream.rec,), daemon=True)
+            done.start()
+            done.join(FLUSH_TIMEOUT_S)
+            if done.is_alive():
+                rr.unregister_shutdown()
+            if stream.partial is not None:
+                with contextlib.suppress(OSError):
+                    stream.partial.unlink()
+        self.rrd = None
 
     # -- failures
 
@@ -176,6 +192,12 @@ class RerunSink:
         rec.send_blueprint(blueprint(scenario), make_active=True, make_default=True)
         log_scene(rec, scenario, self.parts)
         log_styles(rec, scenario, metadata, self.panels)
+
+    def _open_file(self, rec: Any, partial: Path) -> None:
+        # The folder may not be there yet (``--rrd new/run.rrd``: checked as one that can be
+        # created, not created before).
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        rec.set_sinks(rr.FileSink(str(partial)))
 
     def _send_block(self, stream: _Stream, block: dict[str, np.ndarray]) -> None:
         every = stream.every
