@@ -13,6 +13,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from segway_mj.errors import ControllerError
+
 
 def __getattr__(name: str) -> Any:
     """``LAW_SIGNATURE``, made on first use (numba is imported by what compiles a law, not
@@ -52,6 +54,12 @@ class Controller(Protocol):
     the scenario's ``[reference]`` at each call, as ``reference=(wheel_angle_ref,
     wheel_rate_ref)`` in rad and rad/s (x_r/r, v_r/r: the set point of ``wheel_angle`` and
     ``wheel_rate``; (0, 0) without a reference). One that does not is called as before.
+
+    A ``reset`` that also declares a keyword ``plant`` (or ``**kwargs``) is given the
+    scenario's design plant (``controller.design_plant`` over its physics step and control
+    period: a :class:`segway_mj.plant.DesignPlant`, with ``params``, ``timestep``,
+    ``control_period`` and ``linearization()``), for a law that designs itself on it as the
+    built-in model-based laws do. One that does not is called as before.
 
     Optional members, used for logging when present:
 
@@ -104,21 +112,29 @@ class CompiledLaw:
     tracks_reference: bool = False
 
 
-def accepts_reference(controller: Any) -> bool:
-    """Whether ``controller``'s ``__call__`` takes the ``reference`` keyword."""
+def accepts_keyword(function: Any, name: str) -> bool:
+    """Whether ``function`` takes the keyword ``name`` (declared, or through ``**kwargs``)."""
     try:
-        params = inspect.signature(controller).parameters.values()
+        params = inspect.signature(function).parameters.values()
     except (TypeError, ValueError):  # a builtin without a signature: called as before
         return False
     return any(
         p.kind is p.VAR_KEYWORD
-        or (p.name == "reference" and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD))
+        or (p.name == name and p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD))
         for p in params
     )
 
 
-class ControllerLoadError(ValueError):
-    """A ``module:Class`` controller reference that cannot be loaded."""
+def accepts_reference(controller: Any) -> bool:
+    """Whether ``controller``'s ``__call__`` takes the ``reference`` keyword."""
+    return accepts_keyword(controller, "reference")
+
+
+class ControllerLoadError(ValueError, ControllerError):
+    """A ``module:Class`` controller that cannot be loaded or built: its import failed, the
+    module has no such class, or its constructor raised. A :class:`ControllerError` too, so
+    that whatever makes a row of a controller's failure (a league, a sweep) makes one of
+    this."""
 
 
 def load_controller_class(ref: str) -> type:

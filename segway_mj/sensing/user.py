@@ -48,3 +48,7 @@ def make_estimator(spec: EstimatorSpec) -> Any:
         return cls(**dict(spec.custom))
     except TypeError as exc:
         raise ControllerLoadError(f"estimator {spec.type!r}: [estimator.custom]: {exc}") from None
+    except Exception as exc:  # the user's constructor failing is the user's input
+        raise ControllerLoadError(
+            f"estimator {spec.type!r}: its constructor raised {type(exc).__name__}: {exc}"
+        ) from None
