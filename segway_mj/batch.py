@@ -33,7 +33,7 @@ from segway_mj.pipeline.mjapi import timers_off
 from segway_mj.plant import Plant, thread_model
 from segway_mj.result import RunStats
 from segway_mj.scenario import ControllerSpec, Scenario
-from segway_mj.sim import make_controller, simulate
+from segway_mj.sim import make_controller, reset_controller, simulate
 
 
 @dataclass(frozen=True)
@@ -149,7 +149,7 @@ def compiled_law(sc: Scenario) -> CompiledLaw:
         return _ppc_law(sc.controller.ppc, sc.control_period)
     if sc.controller.type not in LAWS:
         controller, _ = make_controller(sc, Plant(sc.plant, timestep=sc.timestep))
-        controller.reset(control_period=sc.control_period)
+        reset_controller(controller, sc)
         own = controller.compiled()  # type: ignore[attr-defined]
         if not isinstance(own, CompiledLaw):
             raise ValueError(f"compiled() returned {own!r}, not a CompiledLaw")

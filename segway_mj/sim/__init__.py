@@ -14,7 +14,14 @@ from segway_mj.result import STOP_KINDS, Event, RunResult
 from segway_mj.sim.log import STATE_FIELDS, STATE_UNITS, Sink, columns
 from segway_mj.sim.python_driver import estimate_now, observes_estimate
 from segway_mj.sim.run import ModelEdits, Run
-from segway_mj.sim.setup import make_controller, run_plant, runs_compiled, user_estimator
+from segway_mj.sim.setup import (
+    design_plant,
+    make_controller,
+    reset_controller,
+    run_plant,
+    runs_compiled,
+    user_estimator,
+)
 from segway_mj.sim.simulate import HOOKS, MAX_DURATION, simulate
 
 __all__ = [
@@ -32,9 +39,11 @@ __all__ = [
     "RunResult",
     "Sink",
     "columns",
+    "design_plant",
     "estimate_now",
     "make_controller",
     "observes_estimate",
+    "reset_controller",
     "run_plant",
     "runs_compiled",
     "simulate",

@@ -6,7 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from segway_mj.controllers import Controller, catalog, load_controller_class
+from segway_mj.controllers import Controller, ControllerLoadError, catalog, load_controller_class
+from segway_mj.controllers.base import accepts_keyword
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.errors import ControllerError
 from segway_mj.native import workspace
@@ -20,7 +21,7 @@ def make_controller(scenario: Scenario, plant: Plant | None = None) -> tuple[Con
     simulated one; ``plant`` is unused and kept for callers that pass it."""
     spec = scenario.controller
     if spec.type in LAWS:
-        design = DesignPlant(spec.design_plant, scenario.timestep, scenario.control_period)
+        design = design_plant(scenario)
         try:
             return catalog.build(spec.type, spec.law_gains(), design, spec.ppc), spec.type
         except (np.linalg.LinAlgError, ValueError) as exc:
@@ -36,9 +37,27 @@ def make_controller(scenario: Scenario, plant: Plant | None = None) -> tuple[Con
     try:
         return cls(**dict(spec.custom)), spec.type
     except TypeError as exc:
-        from segway_mj.controllers import ControllerLoadError
-
         raise ControllerLoadError(f"controller {spec.type!r}: [controller.custom]: {exc}") from None
+    except Exception as exc:  # the user's constructor failing is the user's input, not our crash
+        raise ControllerLoadError(
+            f"controller {spec.type!r}: its constructor raised {type(exc).__name__}: {exc}"
+        ) from None
+
+
+def design_plant(scenario: Scenario) -> DesignPlant:
+    """The plant the scenario's law is designed on: ``controller.design_plant`` (the nominal
+    plant by default) over the scenario's physics step and control period."""
+    spec = scenario.controller
+    return DesignPlant(spec.design_plant, scenario.timestep, scenario.control_period)
+
+
+def reset_controller(controller: Any, scenario: Scenario) -> None:
+    """``controller.reset`` for a run of ``scenario``: with ``control_period``, and with
+    ``plant`` (the :func:`design_plant`) when its ``reset`` takes that keyword."""
+    if accepts_keyword(controller.reset, "plant"):
+        controller.reset(control_period=scenario.control_period, plant=design_plant(scenario))
+    else:
+        controller.reset(control_period=scenario.control_period)
 
 
 def run_plant(scenario: Scenario, plant: Any = None) -> Any:

@@ -16,7 +16,7 @@ from segway_mj.scenario import Scenario
 from segway_mj.signals import held
 from segway_mj.sim.log import Sink
 from segway_mj.sim.run import Run
-from segway_mj.sim.setup import make_controller, run_plant, runs_compiled
+from segway_mj.sim.setup import make_controller, reset_controller, run_plant, runs_compiled
 
 HOOKS = ("callback", "loop")
 # The longest run: 10^5 s is 10^8 physics steps at 1 kHz (about six minutes here).
@@ -108,7 +108,7 @@ def _started(
     else:
         name = type(controller).__name__
     try:
-        controller.reset(control_period=scenario.control_period)
+        reset_controller(controller, scenario)
         compiled = (
             controller.compiled()  # type: ignore[attr-defined]
             if runs_compiled(type(controller))
