@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import _thread
 import contextlib
+import os
 import signal
 import sys
 import threading
@@ -25,9 +26,42 @@ class Interrupted(KeyboardInterrupt):
 _held = 0
 _pending: list[int] = []
 _received: list[int] = []  # the stop signal of this command, once one came
+_owner: list[int] = []  # the process that installed the handlers (not a forked worker)
+
+
+def _in_worker(signum: int) -> bool:
+    """In a forked worker that inherited the handlers (a pool's process of a sweep or a
+    league): act as :func:`quiet_worker` sets it up, and say so."""
+    if not _owner or os.getpid() == _owner[0]:
+        return False
+    _worker_signal(signum)
+    return True
+
+
+def _worker_signal(signum: int) -> None:
+    # No disposition of another signal is changed here: one that came meanwhile and waits
+    # for its handler would be reported as "ignored due to race condition".
+    if signum == signal.SIGTERM:  # the parent stopping its pool: die of it, quietly
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+    # SIGINT and SIGHUP (the terminal's, to the whole group): the parent stops the work.
+
+
+def quiet_worker() -> None:
+    """A pool worker's start (a ``ProcessPoolExecutor``'s ``initializer``): Ctrl-C and a
+    hangup, which the terminal sends to the whole process group, are left to the parent,
+    which stops the workers and reports once; SIGTERM (the parent's ``terminate``, or
+    anyone's) ends the worker at once and without a word."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in (signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _handler(signum: int, frame: Any) -> None:
+    if _in_worker(signum):
+        return
     # The first signal stops the work; later ones are ignored so that they cannot cut short
     # the finishing of the logs (SIGKILL still ends the process, and `recover` salvages).
     for sig in STOP_SIGNALS:
@@ -70,6 +104,8 @@ def _in_hook(frame: Any) -> bool:
 
 
 def _again(signum: int, frame: Any) -> None:
+    if _in_worker(signum):
+        return
     if _in_hook(frame):
         _redeliver(signum)
         return
@@ -94,6 +130,7 @@ def install() -> dict[int, Any]:
         return {}
     _pending.clear()
     _received.clear()
+    _owner[:] = [os.getpid()]
     previous: dict[int, Any] = {}
     for sig in STOP_SIGNALS:
         if signal.getsignal(sig) is not signal.SIG_IGN:

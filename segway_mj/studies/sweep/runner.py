@@ -18,6 +18,7 @@ from concurrent.futures import (
 from pathlib import Path
 from typing import Any
 
+from segway_mj import signals
 from segway_mj.batch import (
     Cancelled,
     RunSummary,
@@ -106,7 +107,12 @@ class LocalRunner:
                 # fork starts a worker in milliseconds; the workers only run MuJoCo, numpy
                 # and the user's controller.
                 method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-                processes = ProcessPoolExecutor(self.workers, mp_context=mp.get_context(method))
+                # A worker leaves Ctrl-C to this process, which stops it and reports once.
+                processes = ProcessPoolExecutor(
+                    self.workers,
+                    mp_context=mp.get_context(method),
+                    initializer=signals.quiet_worker,
+                )
             return processes.submit(_remote_chunk, chunk)
 
         finished = False
@@ -189,6 +195,9 @@ def _chunk_result(future: Any, size: int) -> list[RunSummary]:
     except (KeyboardInterrupt, Cancelled):
         raise
     except Exception as exc:
+        stopped = signals.received()
+        if stopped is not None:  # a worker the same stop signal ended: not the run's failure
+            raise signals.Interrupted(stopped) from None
         return [error_summary(f"worker failed: {type(exc).__name__}: {exc}")] * size
 
 
