@@ -599,8 +599,52 @@ def held_step(m: Any, d: Any, ws: Any, refresh: int) -> bool:
 @njit(cache=True, nogil=True)
 def advance_held(m_address: int, d_address: int, ws: Any, nstep: int) -> int:
     """:func:`advance` for a Python controller (whose torque is in ``EXTERNAL_U``)."""
-    m, d = as_ptr(m_address), as_ptr(d_address)
-    ws = unmanaged(ws)
+    return _advance_held(as_ptr(m_address), as_ptr(d_address), unmanaged(ws), nstep)
+
+
+@njit(cache=True, nogil=True)
+def held_state_at(m_address: int, d_address: int, ws_address: int) -> Any:
+    """What a Python controller of the planar model decides on, read at once:
+    ``(stop, k, ok, θ, θ', θw, θw')`` (all floats): the workspace's ``STOP`` and ``K``;
+    ``ok``, 1.0 if the state is finite and |θ| < FALL_ANGLE (else the controller is not
+    called: its torque is 0 and the step then stops the run); the state as it is handed.
+    ``ws_address``: the workspace's address (scalar arguments: the cheapest call there is)."""
+    return _held_state(as_ptr(m_address), as_ptr(d_address), _at(ws_address))
+
+
+@njit(cache=True, nogil=True)
+def advance_held_at(m_address: int, d_address: int, ws_address: int, u: float, nstep: int) -> Any:
+    """``u`` to ``EXTERNAL_U``, :func:`advance_held` for ``nstep`` physics steps, then
+    :func:`held_state_at`: one call per control step of a Python controller."""
+    m, d, ws = as_ptr(m_address), as_ptr(d_address), _at(ws_address)
+    ws[EXTERNAL_U] = u
+    _advance_held(m, d, ws, nstep)
+    return _held_state(m, d, ws)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _at(address: int) -> Any:
+    """The workspace at ``address`` (its length is its first slot), without a count."""
+    n = np.int64(carray(as_ptr(address), (1,), dtype=np.float64)[LENGTH])
+    return carray(as_ptr(address), (n,), dtype=np.float64)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _held_state(m: Any, d: Any, ws: Any) -> Any:
+    st = np.empty(7)
+    mj_getState(m, d, st.ctypes, TIME | QPOS | QVEL)  # t, x, θ, φ, ẋ, θ', φ'
+    ok = 1.0
+    for i in range(1, 7):
+        if not math.isfinite(st[i]):
+            ok = 0.0
+    th, rate = st[2], st[5]
+    if not (-FALL_ANGLE < th < FALL_ANGLE):
+        ok = 0.0
+    return (ws[STOP], ws[K], ok, th, rate, th + st[3], rate + st[6])
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _advance_held(m: Any, d: Any, ws: Any, nstep: int) -> int:
     if ws[SENSING + KIND] != 0.0:  # split as in advance
         for i in range(nstep):
             if ws[STOP] != 0.0:

@@ -70,18 +70,11 @@ def _decider(run: Run) -> Callable[[int], None]:
     to the workspace's ``EXTERNAL_U`` slot (and its internals to ``OUT``)."""
     d, ws = run.plant.data, run.ws
     dt = run.scenario.timestep
-    out = workspace.view(ws, kn.OUT, kn.N_OUT)
     qpos, qvel = d.qpos.tolist, d.qvel.tolist
-    controller = run.controller
-    values = getattr(controller, "internal_values", None) if run.names else None
-    width = len(run.names)
     estimated = observes_estimate(run.scenario, run.pipeline)
     is3d = run.is3d
     estimate = run.estimate
-    # The scenario's reference, for a controller that asks for it (computed as the
-    # compiled step computes it for the log: the same numbers).
-    ref_region = kn.stage_region(ws, kn.REFERENCE).copy()
-    tracks = accepts_reference(controller)
+    choose = _chooser(run)
 
     def decide(refresh: int) -> None:
         k = int(ws[kn.K])
@@ -93,22 +86,34 @@ def _decider(run: Run) -> Callable[[int], None]:
         t = k * dt
         s = estimate(k, t, refresh) if estimated else None
         s = [th, v[1], th + q[2], v[1] + v[2]] if s is None else s
+        ws[kn.EXTERNAL_U] = choose(t, *s)
+
+    return decide
+
+
+def _chooser(run: Run) -> Callable[..., float]:
+    """``choose(t, θ, θ', θw, θw')``: the Python controller's torque at time ``t``, checked
+    (and its internals written to the workspace's ``OUT``)."""
+    ws = run.ws
+    out = workspace.view(ws, kn.OUT, kn.N_OUT)
+    controller = run.controller
+    values = getattr(controller, "internal_values", None) if run.names else None
+    width = len(run.names)
+    # The scenario's reference, for a controller that asks for it (computed as the
+    # compiled step computes it for the log: the same numbers).
+    ref_region = kn.stage_region(ws, kn.REFERENCE).copy()
+    tracks = accepts_reference(controller)
+
+    def choose(t: float, th: float, th_dot: float, wheel: float, wheel_rate: float) -> float:
         try:
             if tracks:
                 ref = wheel_reference(ref_region, t)
-                u = controller(t, *s, reference=ref)  # type: ignore[call-arg]
+                u = controller(t, th, th_dot, wheel, wheel_rate, reference=ref)  # type: ignore[call-arg]
             else:
-                u = controller(t, *s)
+                u = controller(t, th, th_dot, wheel, wheel_rate)
         except Exception as exc:
-            raise ControllerError(
-                f"at t = {t:.3f} s the controller raised {type(exc).__name__}: {exc}"
-            ) from exc
-        u = u if type(u) is float else as_torque(u, t)
-        if not math.isfinite(u):
-            raise ControllerError(
-                f"at t = {t:.3f} s the controller returned {u!r}, not a finite torque"
-            )
-        ws[kn.EXTERNAL_U] = u
+            raise raised(exc, t) from exc
+        u = u if type(u) is float and math.isfinite(u) else checked(u, t)
         if values is not None:
             got = tuple(values())
             if len(got) != width:
@@ -117,14 +122,17 @@ def _decider(run: Run) -> Callable[[int], None]:
                     f"{width} internal_names"
                 )
             out[:] = got
+        return u
 
-    return decide
+    return choose
 
 
 def _python_loop(run: Run, decide: Callable[[int], None]) -> Callable[[int], None]:
     """The loop hook: decide, then the compiled loop holds the torque for a control period."""
     ma, da, ws = run.plant.model._address, run.plant.data._address, run.ws
     hold, advance = run.scenario.hold, kn.advance_held
+    if not observes_estimate(run.scenario, run.pipeline):
+        return _planar_loop(run)
 
     def python_loop(n: int) -> None:
         for _ in range(n // hold):
@@ -134,6 +142,41 @@ def _python_loop(run: Run, decide: Callable[[int], None]) -> Callable[[int], Non
             advance(ma, da, ws, hold)
 
     return python_loop
+
+
+def _planar_loop(run: Run) -> Callable[[int], None]:
+    """The loop hook when the controller is handed MuJoCo's planar state: one compiled call
+    per control step holds the torque, advances and reads the next state back, with scalar
+    arguments only (the cheapest crossing into numba). The same steps and numbers as
+    ``decide`` and :func:`~segway_mj.native.kernel.advance_held` in turn; a controller
+    without a reference or internals is called here directly (a Python call less)."""
+    ma, da, ws = run.plant.model._address, run.plant.data._address, run.ws
+    address = int(ws.ctypes.data)  # ``run`` holds ``ws``: the address stays valid
+    hold, dt, choose = run.scenario.hold, run.scenario.timestep, _chooser(run)
+    advance, now, isfinite = kn.advance_held_at, kn.held_state_at, math.isfinite
+    plain = not run.names and not accepts_reference(run.controller)
+    law = run.controller
+
+    def planar_loop(n: int) -> None:
+        stop, k, ok, th, th_dot, wheel, wheel_rate = now(ma, da, address)
+        for _ in range(n // hold):
+            if stop != 0:
+                return
+            if not ok:
+                u = 0.0  # the compiled step stops the run here and says why
+            elif plain:
+                t = k * dt
+                try:
+                    u = law(t, th, th_dot, wheel, wheel_rate)
+                except Exception as exc:
+                    raise raised(exc, t) from exc
+                if type(u) is not float or not isfinite(u):
+                    u = checked(u, t)
+            else:
+                u = choose(k * dt, th, th_dot, wheel, wheel_rate)
+            stop, k, ok, th, th_dot, wheel, wheel_rate = advance(ma, da, address, u, hold)
+
+    return planar_loop
 
 
 def _python_callback(run: Run, decide: Callable[[int], None]) -> Callable[[int], None]:
@@ -164,6 +207,21 @@ def _python_callback(run: Run, decide: Callable[[int], None]) -> Callable[[int],
         run.check_reset(k0 + n)
 
     return python_callback
+
+
+def raised(exc: Exception, t: float) -> ControllerError:
+    """The error of a controller that raised ``exc`` at time ``t``."""
+    return ControllerError(f"at t = {t:.3f} s the controller raised {type(exc).__name__}: {exc}")
+
+
+def checked(u: Any, t: float) -> float:
+    """The torque ``u`` returned at time ``t`` as a finite float, or the error saying not."""
+    u = u if type(u) is float else as_torque(u, t)
+    if not math.isfinite(u):
+        raise ControllerError(
+            f"at t = {t:.3f} s the controller returned {u!r}, not a finite torque"
+        )
+    return u
 
 
 def as_torque(u: Any, t: float) -> float:
