@@ -23,7 +23,7 @@ class LQR:
     ) -> None:
         self.Q = np.diag([q_theta, q_theta_dot, q_wheel, q_wheel_rate])
         self.R = np.array([[r]])
-        self.k = (0.0, 0.0, 0.0, 0.0)
+        self.k: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
         self.designed_on: Any = None
 
     def reset(self, *, control_period: float, plant: Any) -> None:

@@ -145,12 +145,14 @@ class _Plain:
     def reset(self, *, control_period: float) -> None:
         self.period = control_period
 
-    def __call__(self, t: float, *s: float) -> float:
-        return 1500.0 * s[0] + 400.0 * s[1] + 30.0 * s[3]
+    def __call__(
+        self, t: float, theta: float, theta_dot: float, wheel_angle: float, wheel_rate: float
+    ) -> float:
+        return 1500.0 * theta + 400.0 * theta_dot + 30.0 * wheel_rate
 
 
 class _Keywords(_Plain):
-    def reset(self, **kwargs: Any) -> None:  # type: ignore[override]
+    def reset(self, **kwargs: Any) -> None:
         self.given = kwargs
 
 
