@@ -12,6 +12,7 @@ import signal
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from reliability import (
     FINISH_S,
@@ -306,3 +307,37 @@ def test_ctrl_c_to_a_league_of_a_python_law_is_reported_once(tmp_path: Path) -> 
     assert "Traceback" not in err and "race condition" not in err, err
     assert "interrupted (SIGINT)" in err, err
     assert proc.returncode == 130, err
+
+
+class _CompiledPD(_Plain):
+    """The same PD law, compiled: the native path the Python ones must match bit for bit."""
+
+    def compiled(self) -> Any:
+        from segway_mj.controllers import CompiledLaw
+
+        return CompiledLaw(step=_pd_step(), params=np.array([1500.0, 400.0, 30.0]))
+
+
+def _pd_step() -> Any:
+    from numba import njit
+
+    @njit
+    def pd_step(t: float, s: Any, mem: Any, p: Any, out: Any) -> float:
+        return 1500.0 * s[0] + 400.0 * s[1] + 30.0 * s[3]
+
+    return pd_step
+
+
+@pytest.mark.parametrize("name", ["paper-fig7a", "sensor-latency"])
+def test_a_python_law_gives_the_compiled_run_on_every_hook(name: str) -> None:
+    """The loop hook's one-call-per-step path, the callback hook's and the compiled law: the
+    same state and torque at every logged step, the same statistics and events."""
+    from segway_mj.sim import STATE_FIELDS
+
+    sc = scenario_mod.load(name, ["duration_s=16"])
+    native = simulate(sc, controller=_CompiledPD())
+    for hook in ("loop", "callback"):
+        run = simulate(sc, controller=_Plain(), hook=hook)
+        for field in STATE_FIELDS:
+            assert np.array_equal(run.log[field], native.log[field], equal_nan=True), (hook, field)
+        assert run.stats == native.stats and run.events == native.events, hook
