@@ -54,6 +54,18 @@ PD = textwrap.dedent("""
 """)
 
 
+class Idle:
+    """A do-nothing Python law (zero torque): what calling Python every control step costs."""
+
+    def reset(self, *, control_period: float) -> None:
+        pass
+
+    def __call__(
+        self, t: float, theta: float, theta_dot: float, wheel: float, rate: float
+    ) -> float:
+        return 0.0
+
+
 def _best(fn, repeat: int) -> float:
     best = float("inf")
     for _ in range(repeat):
@@ -160,6 +172,11 @@ def single_bench(name: str, repeat: int) -> int:
         print(f"{case:40s} {t * 1e3:7.1f}ms {t / n * 1e6:8.2f} {t / base:6.2f}")
     chain_s = _chain_cost(sc, sensed, 3 * repeat)
     print(f"sensing + estimation chain: {chain_s / (n // sc.hold) * 1e6:.2f} µs per control step")
+    python_s, compiled_s = _python_law_cost(sc, 3 * repeat)
+    print(
+        f"a do-nothing Python law (module:Class): {python_s * 1e6:.2f} µs per control step over"
+        f" the compiled check path's {compiled_s * 1e6:.2f} µs (upright, zero torque)"
+    )
     print("(ratio: against bare mj_step in MuJoCo's C loop; targets: check path <= 1.15,")
     print(" with the MCAP log <= 1.5; MuJoCo's profiling clock, mjcb_time, off in every case)")
     print(f"bare mj_step with the bindings' profiling clock on: {timed / n * 1e6:.2f} µs/step,"
@@ -249,6 +266,26 @@ def _chain_cost(sc: Any, sensed: Any, repeat: int) -> float:
             simulate(s, plant=p, internals=False, keep_log=False)
             best[i] = min(best[i], time.perf_counter() - t0)
     return best[1] - best[0]
+
+
+def _python_law_cost(sc: Any, repeat: int) -> tuple[float, float]:
+    """What a Python law costs a run per control step beyond its own arithmetic: a
+    do-nothing one (:class:`Idle`) against the PPC on the check path, from upright (the run
+    goes its whole length), interleaved (best of ``repeat`` each). Returns (the Python
+    law's extra seconds, the check path's seconds) per control step."""
+    upright = scenario_mod.load(sc.source, ["initial.theta_deg=0"])
+    plant = Plant(upright.plant, timestep=upright.timestep)
+    best = [float("inf"), float("inf")]
+    for _ in range(repeat):
+        for i, controller in enumerate((None, Idle())):
+            t0 = time.perf_counter()
+            run = simulate(
+                upright, plant=plant, controller=controller, internals=False, keep_log=False
+            )
+            best[i] = min(best[i], time.perf_counter() - t0)
+            assert run.status == "completed", run.status
+    steps = upright.steps // upright.hold
+    return (best[1] - best[0]) / steps, best[0] / steps
 
 
 def _sweep_file(folder: Path, runs: int, duration: float, *, plants: bool = True) -> Path:
