@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from segway_mj import scenario as scenario_mod
+from segway_mj import signals
 from segway_mj.controllers.catalog import LAWS
 from segway_mj.scenario import SCENARIO_DIR, Scenario, ScenarioError
 from segway_mj.studies import images, results
@@ -513,7 +514,9 @@ def _execute(todo: Sequence[Job], workers: int) -> Iterator[dict[str, Any]]:
         pool = ThreadPoolExecutor(workers, thread_name_prefix="segway-mj-league")
     else:
         method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-        pool = ProcessPoolExecutor(workers, mp_context=mp.get_context(method))
+        pool = ProcessPoolExecutor(
+            workers, mp_context=mp.get_context(method), initializer=signals.quiet_worker
+        )
     pending: set[Future[dict[str, Any]]] = set()
     queue = iter(todo)
     finished = False
