@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
@@ -55,19 +58,81 @@ def body_split(p: PlantParams) -> BodySplit:
     what is left of Ib after the parallel-axis terms is shared in proportion to mass:
 
     $I_b = I_c + m_c (l_c - l)^2 + I_r + m_r (l_r - l)^2$.
+
+    Raises ``ParameterError("Ib", ...)`` when the 3D model cannot be built from the plant
+    (:func:`least_ib`): each part's own inertias must make a body MuJoCo accepts.
     """
     m_r = RIDER_FRACTION * p.m
     m_c = p.m - m_r
     l_c = CHASSIS_HEIGHT * p.l
     l_r = (p.m * p.l - m_c * l_c) / m_r
     rest = p.Ib - m_c * (l_c - p.l) ** 2 - m_r * (l_r - p.l) ** 2
-    if not rest > 0:
+    if not p.Ib >= least_ib(p):
         raise ParameterError(
             "Ib",
-            f"must exceed {p.Ib - rest:.4g} kg·m² on the 3D model (chassis at {l_c:.3g} m and "
-            f"rider at {l_r:.3g} m above the axle around l), got {p.Ib!r}",
+            f"must exceed {least_ib(p):.4g} kg·m² on the 3D model with m = {p.m:g} kg and "
+            f"l = {p.l:g} m (the chassis at {l_c:.3g} m and the rider at {l_r:.3g} m above the "
+            f"axle, each with a pitch inertia of its own at least half its yaw inertia), "
+            f"got {p.Ib:g}: a larger Ib, a smaller m or l, or the planar model",
         )
     return BodySplit(m_c, l_c, (1 - RIDER_FRACTION) * rest, m_r, l_r, RIDER_FRACTION * rest)
+
+
+MJ_MINVAL = 1e-15
+"""MuJoCo's ``mjMINVAL``: a moving body's mass and inertias, a geom's sizes, must exceed it."""
+
+
+def yaw_inertias(chassis_mass: float, rider_mass: float) -> tuple[float, float]:
+    """(chassis, rider) yaw inertia about each part's own COM, kg·m², as the model gives them:
+    a platform of the nominal size, a standing adult about the vertical."""
+    return 0.7 * chassis_mass / 20.0, max(1.0 * rider_mass / 60.0, 1e-9)
+
+
+def least_ib(p: PlantParams) -> float:
+    r"""The least Ib, kg·m², the 3D model can be built from with this plant's m and l.
+
+    Each part's principal inertias (pitch, pitch, yaw) must satisfy the triangle
+    inequality $A + B \ge C$ and exceed :data:`MJ_MINVAL`, also scaled by a millionth (the
+    rider who stepped off, :data:`segway_mj.world.model.GHOST`): what is left after the
+    parallel-axis terms must give the chassis (1 − :data:`RIDER_FRACTION` of it) half its
+    yaw inertia and the rider (the rest) half theirs.
+    """
+    m_r = RIDER_FRACTION * p.m
+    m_c = p.m - m_r
+    l_c = CHASSIS_HEIGHT * p.l
+    l_r = (p.m * p.l - m_c * l_c) / m_r
+    parallel = m_c * (l_c - p.l) ** 2 + m_r * (l_r - p.l) ** 2
+    yaw_c, yaw_r = yaw_inertias(m_c, m_r)
+    rest = max(
+        0.5 * yaw_c / (1 - RIDER_FRACTION),
+        0.5 * yaw_r / RIDER_FRACTION,
+        1e6 * MJ_MINVAL / min(RIDER_FRACTION, 1 - RIDER_FRACTION),
+    )
+    return parallel + rest
+
+
+def planar_equivalent(p: PlantParams, rider_mass: Any, lean: Any) -> tuple[Any, Any, Any, Any]:
+    """(m kg, l m, Ib kg·m², offset rad): the planar body the 3D model's chassis and rider
+    are at a moment, and the angle of its COM ahead of the chassis' vertical. The rider has
+    ``rider_mass`` kg (their COM and shape unchanged, their inertia scaled with the mass, as
+    :meth:`segway_mj.world.plant3d.Segway3D.set_rider_mass` gives them) and leans by
+    ``lean`` rad about the ankles; the wheels are the plant's. Numbers or arrays (per row).
+    The body's b(θ) is Eq. 1's with these m, l, Ib at the COM's angle, θ plus the offset.
+    """
+    split = body_split(p)
+    lever = split.rider_com - PLATFORM_TOP
+    m_c, m_r = split.chassis_mass, np.asarray(rider_mass, dtype=float)
+    m = m_c + m_r
+    rx, rz = lever * np.sin(lean), PLATFORM_TOP + lever * np.cos(lean)
+    x = m_r * rx / m
+    z = (m_c * split.chassis_com + m_r * rz) / m
+    ib = (
+        split.chassis_inertia
+        + m_c * (x**2 + (split.chassis_com - z) ** 2)
+        + split.rider_inertia * m_r / split.rider_mass
+        + m_r * ((rx - x) ** 2 + (rz - z) ** 2)
+    )
+    return m, np.hypot(x, z), ib, np.arctan2(x, z)
 
 
 @dataclass(frozen=True)

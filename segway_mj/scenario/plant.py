@@ -9,6 +9,7 @@ from typing import Any
 
 from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
+from segway_mj.scenario.geometry import body_split
 from segway_mj.scenario.reader import _DEG, _Reader
 
 PLANT_MODELS = ("planar", "3d")
@@ -44,7 +45,8 @@ def read_initial(rd: _Reader, raw: Any) -> Initial:
 
 def read_plant(rd: _Reader, raw: Any) -> tuple[str, PlantParams]:
     """The ``[plant]`` table: ``model`` (one of :data:`PLANT_MODELS`) and the parameters,
-    each within its physical range (:data:`segway_mj.dynamics.PLANT_RANGES`)."""
+    each within its physical range (:data:`segway_mj.dynamics.PLANT_RANGES`); on the 3D
+    model, together a body it can be built from (:func:`segway_mj.scenario.geometry.body_split`)."""
     pl = dict(rd.table(raw, "plant"))
     model = pl.pop("model", "planar")
     if model not in PLANT_MODELS:
@@ -57,6 +59,11 @@ def read_plant(rd: _Reader, raw: Any) -> tuple[str, PlantParams]:
         )
     except ParameterError as exc:
         raise rd.fail(f"plant.{exc.key}", exc.rule) from None
+    if model == "3d":
+        try:  # the chassis and the rider the 3D model is built from
+            body_split(plant)
+        except ParameterError as exc:
+            raise rd.fail(f"plant.{exc.key}", exc.rule) from None
     return model, plant
 
 

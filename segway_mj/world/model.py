@@ -14,7 +14,7 @@ from segway_mj.plant import _parsed, dc_motor_on
 from segway_mj.resources import resource_dir
 from segway_mj.scenario.geometry import PLATFORM_TOP as _PLATFORM_TOP
 from segway_mj.scenario.geometry import BodySplit as BodySplit
-from segway_mj.scenario.geometry import body_split, scale
+from segway_mj.scenario.geometry import body_split, scale, yaw_inertias
 from segway_mj.scenario.motor import MotorParams
 from segway_mj.scenario.world import Bumps, WorldOptions, check_payload
 
@@ -77,7 +77,7 @@ def _apply_plant(spec: mujoco.MjSpec, p: PlantParams) -> None:
     chassis.pos = [0.0, 0.0, p.r]
     chassis.mass = split.chassis_mass
     chassis.ipos = [0.0, 0.0, split.chassis_com]
-    yaw_c = 0.7 * split.chassis_mass / 20.0  # a platform of the nominal size
+    yaw_c, yaw_r = yaw_inertias(split.chassis_mass, split.rider_mass)
     chassis.inertia = [split.chassis_inertia, split.chassis_inertia, yaw_c]
     for name in ("column", "handlebar"):
         g = spec.geom(name)
@@ -88,8 +88,7 @@ def _apply_plant(spec: mujoco.MjSpec, p: PlantParams) -> None:
     rider = spec.body("rider")
     rider.mass = split.rider_mass
     rider.ipos = [0.0, 0.0, split.rider_com - _PLATFORM_TOP]
-    yaw_r = 1.0 * split.rider_mass / 60.0  # a standing adult about the vertical
-    rider.inertia = [split.rider_inertia, split.rider_inertia, max(yaw_r, 1e-9)]
+    rider.inertia = [split.rider_inertia, split.rider_inertia, yaw_r]
     for g in spec.geoms:
         if g.name.startswith("rider_"):
             g.pos = [g.pos[0], g.pos[1], g.pos[2] * s]
