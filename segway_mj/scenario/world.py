@@ -11,7 +11,13 @@ from typing import Any
 
 from segway_mj.dynamics import PlantParams
 from segway_mj.errors import ParameterError
-from segway_mj.scenario.geometry import PLATFORM_TOP, body_split, box_distance, segway_shapes
+from segway_mj.scenario.geometry import (
+    MJ_MINVAL,
+    PLATFORM_TOP,
+    body_split,
+    box_distance,
+    segway_shapes,
+)
 from segway_mj.scenario.heading import Heading, _parse_heading
 from segway_mj.scenario.reader import (
     _DEG,
@@ -172,7 +178,8 @@ class RiderChange:
 @dataclass(frozen=True)
 class Lean:
     """The rider's lean relative to the chassis, rad (positive toward +x): a piecewise-linear
-    profile through ``points`` = ((t, angle), ...), held before the first and after the last."""
+    profile from the rider's initial lean (0 at t = 0) through ``points`` = ((t, angle),
+    ...), held after the last (a first point at t = 0 is where it starts)."""
 
     points: tuple[tuple[float, float], ...]
 
@@ -189,8 +196,13 @@ class Lean:
                 raise ParameterError(f"lean.points[{i}].angle", "must be within ±0.5 rad")
             last = t
 
+    @property
+    def profile(self) -> tuple[tuple[float, float], ...]:
+        """The points from t = 0 on: (0, 0) first unless the first point is at t = 0."""
+        return self.points if self.points[0][0] == 0 else ((0.0, 0.0), *self.points)
+
     def angle(self, t: float) -> float:
-        pts = self.points
+        pts = self.profile
         if t <= pts[0][0]:
             return pts[0][1]
         for (t0, a0), (t1, a1) in itertools.pairwise(pts):
@@ -217,6 +229,15 @@ class Payload:
     def __post_init__(self) -> None:
         _positive("payload.mass", self.mass)
         _positive("payload.half_size", self.half_size)
+        inertia = self.mass * (2 * self.half_size) ** 2 / 6.0
+        if not min(self.mass, self.half_size, inertia) > MJ_MINVAL:
+            key = "payload.mass" if self.mass <= MJ_MINVAL else "payload.half_size"
+            raise ParameterError(
+                key,
+                f"must give a box MuJoCo can move: mass {self.mass:.3g} kg, half size "
+                f"{self.half_size:.3g} m, inertia {inertia:.3g} kg·m², each must exceed "
+                f"{MJ_MINVAL:g}",
+            )
         _finite("payload.x", self.x)
         _non_negative("payload.drop_height", self.drop_height)
         _non_negative("payload.drop_time", self.drop_time)
@@ -399,8 +420,9 @@ _WORLD_KEYS = (
 )
 
 
-def _parse_lean(rd: _Reader, raw: Any) -> Lean | None:
-    """``[world.lean]``: ``points_s_deg = [[t, angle], ...]``, the rider's lean profile."""
+def _parse_lean(rd: _Reader, raw: Any, duration: float) -> Lean | None:
+    """``[world.lean]``: ``points_s_deg = [[t, angle], ...]``, the rider's lean profile, from
+    the rider's initial lean (0 at t = 0: a first point at t = 0 is 0) and inside the run."""
     if raw is None:
         return None
     t = rd.table(raw, "world.lean")
@@ -415,9 +437,22 @@ def _parse_lean(rd: _Reader, raw: Any) -> Lean | None:
     if not ok:
         raise rd.fail("world.lean.points_s_deg", "must be a list of [t_s, angle_deg] pairs")
     try:
-        return Lean(tuple((float(a), float(b) * _DEG) for a, b in pts))  # type: ignore[union-attr]
+        lean = Lean(tuple((float(a), float(b) * _DEG) for a, b in pts))  # type: ignore[union-attr]
     except ParameterError as exc:
         raise rd.fail("world.lean.points_s_deg", f"{exc.key}: {exc.rule}") from None
+    for t_s, angle in pts:  # type: ignore[union-attr]
+        if not t_s < duration:
+            raise rd.fail(
+                "world.lean.points_s_deg",
+                f"must lie inside the run (t < duration_s = {duration:g}), got t = {t_s:g} s",
+            )
+        if t_s == 0 and angle != 0:
+            raise rd.fail(
+                "world.lean.points_s_deg",
+                f"must start at the rider's initial lean (0 deg at t = 0; a later first point "
+                f"ramps from it), got {angle:g} deg at t = 0",
+            )
+    return lean
 
 
 def _parse_world(
@@ -456,7 +491,7 @@ def _parse_world(
                 rd, w.get("rider_change"), "world.rider_change", RiderChange, _RIDER_CHANGE,
                 ("t_s", "mass_kg"), duration, "t_s",
             ),
-            lean=_parse_lean(rd, w.get("lean")),
+            lean=_parse_lean(rd, w.get("lean"), duration),
             payload=payload,
             pushes=_world_tables(
                 rd, w.get("push"), "world.push", Push, _PUSH, ("start_s", "end_s"), duration,

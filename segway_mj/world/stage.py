@@ -96,7 +96,7 @@ def world_stage(scenario: Scenario, seg: Segway3D | None = None) -> Stage:
     m, d = seg.model, seg.data
     w = scenario.world
     opts = w.options
-    lean = opts.lean.points if opts.lean is not None else ()
+    lean = opts.lean.profile if opts.lean is not None else ()  # from (0, 0) on
     dt = scenario.timestep
     pushes = [
         (round(p.t_start / dt), round(p.t_end / dt), *p.force, p.lateral, p.height)
