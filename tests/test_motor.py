@@ -311,7 +311,7 @@ def test_with_the_motor_off_a_run_is_what_it_was(controller: str, hook: str) -> 
     plain = simulate(
         scenario.load("paper-fig2", ["duration_s=3"], controller=controller), hook=hook
     )
-    off = ["duration_s=3", "motor.enabled=false", "motor.supply_v=5", "motor.motors=1"]
+    off = ["duration_s=3", "motor.enabled=false"]
     keyed = simulate(scenario.load("paper-fig2", off, controller=controller), hook=hook)
     assert set(keyed.log) == set(plain.log)  # no motor signals either
     for field in plain.log:
@@ -327,7 +327,7 @@ def test_with_the_motor_off_the_mcap_log_is_byte_for_byte_the_same(tmp_path: Pat
     plain, keyed = tmp_path / "plain.mcap", tmp_path / "keyed.mcap"
     base = ["run", "paper-fig2", "--set", "duration_s=2"]  # too short to settle: exit 1
     assert main([*base, "--mcap", str(plain)]) == 1
-    off = ["--set", "motor.enabled=false", "--set", "motor.supply_v=5"]
+    off = ["--set", "motor.enabled=false"]
     assert main([*base, *off, "--mcap", str(keyed)]) == 1
     assert keyed.read_bytes() == plain.read_bytes()
 

@@ -62,12 +62,21 @@ class MotorParams:
 
 
 def _parse_motor(rd: _Reader, raw: Any, plant: PlantParams) -> MotorParams:
-    """The ``[motor]`` table: every key checked against its physical range, on or off."""
+    """The ``[motor]`` table: every key checked against its physical range; off, it takes
+    no key but ``enabled``."""
     mo = rd.table(raw, "motor")
     rd.known(mo, "motor.", ("enabled", "motors", *_MOTOR))
     enabled = mo.get("enabled", False)
     if not isinstance(enabled, bool):
         raise rd.fail("motor.enabled", "must be true or false")
+    if not enabled:
+        for key in mo:
+            if key != "enabled":
+                raise rd.fail(
+                    f"motor.{key}",
+                    "does not apply with motor.enabled = false (the ideal torque): drop it, "
+                    "or enable the motor",
+                )
     motors = mo.get("motors", MotorParams.motors)
     if isinstance(motors, bool) or not isinstance(motors, int) or not 1 <= motors <= MAX_MOTORS:
         raise rd.fail("motor.motors", f"must be an integer in [1, {MAX_MOTORS}], got {motors!r}")

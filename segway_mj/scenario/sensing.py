@@ -36,6 +36,17 @@ _ESTIMATOR = {
     "accel_cutoff_hz": ("accel_cutoff", 1.0),
 }
 ESTIMATOR_TYPES = ("ideal", "complementary", "kalman")
+# The [estimator] keys each type reads (ideal and a module:Class estimator: none of them).
+_USES = {
+    "complementary": ("time_constant_s", "wheel_rate_cutoff_hz", "accel_cutoff_hz"),
+    "kalman": (
+        "accel_tilt_std_deg",
+        "gyro_noise_deg_s_rthz",
+        "bias_walk_deg_s_rts",
+        "wheel_accel_rad_s2_rthz",
+        "accel_cutoff_hz",
+    ),
+}
 MAX_LATENCY = 10_000  # samples: ten seconds at 1 kHz, far past any balancing law's margin
 
 
@@ -147,6 +158,14 @@ def _parse_sensing(rd: _Reader, raw: dict[str, Any], timestep: float) -> dict[st
     custom = rd.table(est.get("custom"), "estimator.custom")
     if custom and etype in ESTIMATOR_TYPES:
         raise rd.fail("estimator.custom", f"applies to a module:Class estimator, not {etype!r}")
+    uses = _USES.get(etype, ())
+    for k in _ESTIMATOR:
+        if k in est and k not in uses:
+            raise rd.fail(
+                f"estimator.{k}",
+                f"does not apply to estimator.type = {etype!r} (it reads "
+                f"{', '.join(uses) or 'none of the [estimator] keys'})",
+            )
     edef = EstimatorSpec()
     evals = {
         f: rd.num(est, k, "estimator.", getattr(edef, f) / scale, positive=True) * scale
