@@ -39,7 +39,8 @@ STATE_UNITS = {
 }
 """Fields of one log row (one control step) and their units. ``theta`` is the tilt, positive
 toward +x; ``wheel_angle`` the absolute θw; ``tau`` the applied torque (after a motor limit),
-``tau_cmd`` the commanded one; ``b`` the plant's true control coefficient; ``rho1`` the
+``tau_cmd`` the commanded one; ``b`` the plant's true control coefficient (on the 3D model the
+body's as it is at that row: the rider's logged mass and lean); ``rho1`` the
 scenario's envelope; ``disturbance`` the pitch torque about the axle of the scripted wrench;
 the rest are the PPC's internals (NaN for a controller that does not report them)."""
 
@@ -102,7 +103,11 @@ def columns(
             else np.clip(tau_cmd, -tau_max, tau_max)
         ),
         "tau_cmd": tau_cmd,
-        "b": plant.b_of_theta(theta),
+        # The body as it is at each row: the 3D model's rider as the world stage logs them.
+        "b": plant.b_of_theta(
+            theta,
+            **{k: c[at + signals.index(k)] for k in ("rider_mass", "lean") if k in signals},
+        ),
         # The envelope every controller is held to; the PPC reports its own (the same) ρ1.
         "rho1": rho(g.rho1_0, g.rho1_inf, g.l1, t),
         # Pitch torque about the axle of the wrench at the body's COM (l sinθ, l cosθ).

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from segway_mj.dynamics import PlantParams, b_coefficient
+from segway_mj.dynamics import PlantParams, b_coefficient, b_from_inertia
+from segway_mj.scenario.geometry import planar_equivalent
 from segway_mj.scenario.motor import MotorParams
 from segway_mj.scenario.world import Push, WorldOptions
 from segway_mj.world.model import GHOST, body_split, lean_gains, load_model3d
@@ -146,15 +147,57 @@ class Segway3D:
         if self.payload_id >= 0:
             m.body_gravcomp[self.payload_id] = self._gravcomp0
         mujoco.mj_forward(m, d)
+        self._touch_down(a + 2)
+
+    def _touch_down(self, z: int) -> None:
+        """Lower the Segway, placed touching the ground, until both wheels have their contact.
+
+        MuJoCo's convex collider finds a cylinder's contact with a box (a patch, a step) only
+        past a small depth (about 0.34 µm at the default ``ccd_tolerance``), the depth it
+        rests at: placed exactly on a patch the Segway would fall through one step (g·dt²,
+        9.8 µm at 1 kHz) and land at twice its weight. On the floor (a plane) both wheels
+        touch at once and nothing moves. ``z`` is the chassis' height in ``qpos``.
+        """
+        m, d = self.model, self.data
+        depth = 0.1 * float(m.opt.ccd_tolerance)
+        for _ in range(100):  # 10 ccd tolerances at most: 10 µm by default
+            if all(self._wheel_touches()):
+                return
+            d.qpos[z] -= depth
+            mujoco.mj_forward(m, d)
+
+    def _wheel_touches(self) -> list[bool]:
+        """(left, right): whether each wheel has a contact with the ground in ``data``."""
+        touching = [False, False]
+        pairs = self.data.contact.geom
+        for i in range(self.data.ncon):
+            g1, g2 = int(pairs[i, 0]), int(pairs[i, 1])
+            wheel, other = (g1, g2) if g1 in self.wheel_geom else (g2, g1)
+            if wheel in self.wheel_geom and other in self.ground_geoms:
+                touching[self.wheel_geom.index(wheel)] = True
+        return touching
 
     # What the scenario's run asks of any plant (segway_mj.sim): MuJoCo's sensors are always
     # computed on the 3D model (its stage reads the wheels' touch sensors).
     sensors = True
 
-    def b_of_theta(self, theta: np.ndarray) -> np.ndarray:
-        """The planar-equivalent control coefficient b(θ) of this plant's parameters (the
-        paper's Eq. 1 with the nominal rider: what the 3D model reduces to on flat ground)."""
-        return b_coefficient(self.params, theta)
+    def b_of_theta(
+        self,
+        theta: np.ndarray,
+        rider_mass: np.ndarray | None = None,
+        lean: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The planar-equivalent control coefficient b(θ) of the body as it is: the paper's
+        Eq. 1 for the chassis with a rider of ``rider_mass`` kg leaning ``lean`` rad (per
+        row; None: the nominal rider, upright), what the 3D model reduces to on flat ground
+        (:func:`segway_mj.scenario.geometry.planar_equivalent`)."""
+        if rider_mass is None and lean is None:
+            return b_coefficient(self.params, theta)
+        p = self.params
+        mass = self.split.rider_mass if rider_mass is None else rider_mass
+        m, l, ib, offset = planar_equivalent(p, mass, 0.0 if lean is None else lean)
+        m11 = (m + p.M) * p.r**2 + p.Iw
+        return b_from_inertia(m11, m * l * p.r, m * l**2 + ib, theta + offset)
 
     # Named read-only accessors.
     def time(self) -> float:
