@@ -1,8 +1,17 @@
 """The project's errors, in one light module: a parameter object's (it names the parameter, so
 callers can point at it), a log's, a controller's, the viewer's. The command line catches
-them without importing what raises them."""
+them without importing what raises them; :func:`shown`, how a number is written in them."""
 
 from __future__ import annotations
+
+
+def shown(value: float, decimals: int) -> str:
+    """``value`` with ``decimals`` decimals while that stays short (|value| < 1e6), else with
+    3 significant digits: a huge number in a message or a summary stays one short word
+    (``1.23e+300``, not 300 digits)."""
+    if abs(value) < 1e6 or value != value:
+        return f"{value:.{decimals}f}"
+    return f"{value:.3g}"
 
 
 class RerunUnavailable(RuntimeError):

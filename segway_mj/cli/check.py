@@ -19,7 +19,7 @@ from segway_mj.cli.common import (
     scenario_options,
 )
 from segway_mj.cli.notice import compile_notice
-from segway_mj.errors import ControllerError
+from segway_mj.errors import ControllerError, shown
 from segway_mj.scenario import Scenario, ScenarioError
 
 
@@ -120,11 +120,11 @@ def handle(args: argparse.Namespace) -> int:
         holds = ensemble.holds if n > 1 else v.passed
         failed += not holds
         reasons = [*([ensemble.describe()] if n > 1 else []), *v.failures]
-        settle = "never" if math.isinf(s.settle_time) else f"{s.settle_time:.3f}"
+        settle = "never" if math.isinf(s.settle_time) else shown(s.settle_time, 3)
         print(
             f"{sc.name:{width}s}  {cname:{cw}s}  "
-            f"{'pass' if holds else 'FAIL':7s}  {s.max_theta_over_rho1:12.4f}  "
-            f"{settle:>8s}  {s.peak_abs_tau:9.1f}  {'; '.join(reasons)}"
+            f"{'pass' if holds else 'FAIL':7s}  {shown(s.max_theta_over_rho1, 4):>12s}  "
+            f"{settle:>8s}  {shown(s.peak_abs_tau, 1):>9s}  {'; '.join(reasons)}"
         )
     passed = len(scenarios) - failed - errors
     print(f"{passed} passed, {failed} failed" + (f", {errors} controller errors" if errors else ""))

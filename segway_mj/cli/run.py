@@ -17,7 +17,7 @@ from segway_mj.cli.common import (
 )
 from segway_mj.cli.notice import compile_notice
 from segway_mj.cli.viewer import rerun_options, rerun_sink
-from segway_mj.errors import ControllerError
+from segway_mj.errors import ControllerError, shown
 from segway_mj.scenario import Scenario, ScenarioError
 
 
@@ -110,20 +110,20 @@ def _print_summary(sc: Scenario, run: Any, s: Any, v: Any, hook: str) -> None:
         f"  status            {status}"
         + (f" at t = {at(stop.t if stop else s.duration)} s" if status != "completed" else "")
     )
-    settle = "never" if math.isinf(s.settle_time) else f"{s.settle_time:.3f} s"
+    settle = "never" if math.isinf(s.settle_time) else f"{shown(s.settle_time, 3)} s"
     print(f"  settle time       {settle} (|theta| < {deg(sc.expect.settle_band):g} deg)")
-    print(f"  peak |tau|        {s.peak_abs_tau:.1f} N·m")
+    print(f"  peak |tau|        {shown(s.peak_abs_tau, 1)} N·m")
     print(
-        f"  max |theta|       {deg(s.max_abs_theta):.2f} deg   max |theta|/rho1 "
-        f"{s.max_theta_over_rho1:.3f}"
+        f"  max |theta|       {shown(deg(s.max_abs_theta), 2)} deg   max |theta|/rho1 "
+        f"{shown(s.max_theta_over_rho1, 3)}"
     )
     print(
-        f"  final theta       {deg(s.final_theta):.4f} deg   x {s.final_x:.3f} m   "
-        f"v {s.final_v:.4f} m/s"
+        f"  final theta       {shown(deg(s.final_theta), 4)} deg   x {shown(s.final_x, 3)} m   "
+        f"v {shown(s.final_v, 4)} m/s"
     )
     if not math.isnan(s.final_zeta):
         print(
-            f"  final zeta        {s.final_zeta:.4f}   N(zeta) sign changes "
+            f"  final zeta        {shown(s.final_zeta, 4)}   N(zeta) sign changes "
             f"{s.nussbaum_sign_changes}"
         )
     for e in run.events:

@@ -12,6 +12,7 @@ import numpy as np
 
 from segway_mj.controllers import CompiledLaw, Controller
 from segway_mj.controllers.ppc import rho
+from segway_mj.errors import shown
 from segway_mj.native import kernel as kn
 from segway_mj.native import workspace
 from segway_mj.plant import Plant
@@ -184,7 +185,7 @@ class Run:
             angle = (
                 "|theta| or |roll|" if self.is3d else "|theta|"
             )  # the 3D model tips sideways too
-            detail = f"{angle} reached {math.degrees(abs(value)):.1f} deg: the Segway fell"
+            detail = f"{angle} reached {shown(math.degrees(abs(value)), 1)} deg: the Segway fell"
         elif why == kn.STOP_TORQUE_DIVERGED:
             detail = f"commanded torque {value:.3g} N·m: the law diverged"
         elif why == kn.STOP_NONFINITE_TORQUE:
@@ -254,8 +255,8 @@ class Run:
             Event(
                 t,
                 "estimate_error",
-                f"tilt estimate - true tilt: RMS {math.degrees(rms):.3f} deg, peak "
-                f"{math.degrees(peak):.3f} deg over {n} control steps",
+                f"tilt estimate - true tilt: RMS {shown(math.degrees(rms), 3)} deg, peak "
+                f"{shown(math.degrees(peak), 3)} deg over {n} control steps",
             )
         ]
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from segway_mj.batch import RunSummary
+from segway_mj.errors import shown
 from segway_mj.evaluate import metric_failures
 from segway_mj.outputs import atomic_output, check_output
 from segway_mj.scenario import Expect, Scenario, ScenarioError
@@ -148,10 +149,10 @@ def expect_failures(s: RunSummary | Mapping[str, Any], expect: Expect) -> list[s
     failures: list[str] = []
     stopped = bool(r["diverged"]) or r["status"] != "completed"
     if stopped:
-        failures.append(f"{r['reason'] or r['status']} at t = {r['failure_time']:.3f} s")
+        failures.append(f"{r['reason'] or r['status']} at t = {shown(r['failure_time'], 3)} s")
     if expect.inside_rho1 and not r["envelope_kept"]:
         failures.append(
-            f"left the rho1 envelope at t = {r['first_violation']:.3f} s "
+            f"left the rho1 envelope at t = {shown(r['first_violation'], 3)} s "
             f"(max |theta|/rho1 = {r['max_theta_over_rho1']:.3g})"
         )
     if stopped:
@@ -159,24 +160,29 @@ def expect_failures(s: RunSummary | Mapping[str, Any], expect: Expect) -> list[s
     deg = math.degrees
     if expect.max_abs_theta is not None and not r["max_abs_theta"] <= expect.max_abs_theta:
         failures.append(
-            f"max |theta| {deg(r['max_abs_theta']):.2f} deg > {deg(expect.max_abs_theta):.2f} deg"
+            f"max |theta| {shown(deg(r['max_abs_theta']), 2)} deg > "
+            f"{shown(deg(expect.max_abs_theta), 2)} deg"
         )
     final_theta = abs(r["final_theta"])
     if expect.max_final_abs_theta is not None and not final_theta <= expect.max_final_abs_theta:
         failures.append(
-            f"final |theta| {deg(final_theta):.3f} deg > {deg(expect.max_final_abs_theta):.3f} deg"
+            f"final |theta| {shown(deg(final_theta), 3)} deg > "
+            f"{shown(deg(expect.max_final_abs_theta), 3)} deg"
         )
     if expect.max_peak_abs_tau is not None and not r["peak_abs_tau"] <= expect.max_peak_abs_tau:
         failures.append(
-            f"peak |tau| {r['peak_abs_tau']:.1f} N·m > {expect.max_peak_abs_tau:.1f} N·m"
+            f"peak |tau| {shown(r['peak_abs_tau'], 1)} N·m > "
+            f"{shown(expect.max_peak_abs_tau, 1)} N·m"
         )
     if expect.max_settle_time is not None and not r["settle_time"] <= expect.max_settle_time:
         failures.append(
-            f"settle time {r['settle_time']:.3f} s > {expect.max_settle_time:.3f} s "
-            f"(band {deg(expect.settle_band):.2f} deg)"
+            f"settle time {shown(r['settle_time'], 3)} s > {shown(expect.max_settle_time, 3)} s "
+            f"(band {shown(deg(expect.settle_band), 2)} deg)"
         )
     if expect.max_final_abs_v is not None and not abs(r["final_v"]) <= expect.max_final_abs_v:
-        failures.append(f"final |v| {abs(r['final_v']):.3f} m/s > {expect.max_final_abs_v:.3f} m/s")
+        failures.append(
+            f"final |v| {shown(abs(r['final_v']), 3)} m/s > {shown(expect.max_final_abs_v, 3)} m/s"
+        )
     failures += metric_failures(r, expect)
     return failures
 
