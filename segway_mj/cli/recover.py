@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from segway_mj.cli.common import EXIT_OK, Subparsers, check_writable
+from segway_mj.cli.common import EXIT_FAILED, EXIT_OK, Subparsers, check_writable, one_line
 
 
 def add_parser(sub: Subparsers) -> None:
@@ -18,11 +18,16 @@ def add_parser(sub: Subparsers) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    """Copy every whole message of the broken log into the output; say how many per topic."""
-    from segway_mj.logs.mcap.read import recover
+    """Copy every whole message of the broken log into the output; say how many per topic
+    (none: say so, write nothing, exit 1)."""
+    from segway_mj.logs.mcap.read import NothingRecovered, recover
 
     check_writable(args.output, "-o")
-    kept = recover(args.broken, args.output)
+    try:
+        kept = recover(args.broken, args.output)
+    except NothingRecovered as exc:
+        print(one_line(exc))  # a result, not bad input: the summary line, exit 1
+        return EXIT_FAILED
     total = sum(kept.values())
     per_topic = ", ".join(f"{topic} {n}" for topic, n in sorted(kept.items()))
     print(f"recovered {total} messages ({per_topic}) into {args.output}")

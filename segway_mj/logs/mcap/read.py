@@ -86,13 +86,18 @@ def _open_input(path: str | Path) -> IO[bytes]:
     return os.fdopen(fd, "rb")
 
 
+class NothingRecovered(LogError):
+    """A truncated MCAP file with no whole message in it: :func:`recover` writes nothing."""
+
+
 def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
     """Copy every complete record of a possibly truncated MCAP file into a finished one.
 
     A writer that was killed leaves its header, metadata and every chunk it flushed; the
     chunk in progress and the summary are missing. This keeps schemas, channels, messages,
     metadata and attachments up to the first unreadable record, adds a ``recovered``
-    metadata record, and returns the number of messages kept per topic.
+    metadata record, and returns the number of messages kept per topic. A file with no
+    whole message raises :class:`NothingRecovered` and leaves ``dst`` as it was.
     """
     from mcap.exceptions import McapError
     from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
@@ -149,6 +154,10 @@ def recover(src: str | Path, dst: str | Path) -> dict[str, int]:
             complete = False  # the truncated tail: everything before it is kept
         if not started:
             raise LogError(f"{src}: not an MCAP file (no MCAP header)")
+        if not kept:  # a header and nothing whole after it: no output at all
+            raise NothingRecovered(
+                f"{src}: nothing could be recovered (no whole message before the file ends)"
+            )
         for m in meta:
             writer.add_metadata(m.name, m.metadata)
         writer.add_metadata(
