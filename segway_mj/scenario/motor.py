@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from segway_mj.dynamics import PlantParams
-from segway_mj.scenario.reader import _Reader
+from segway_mj.scenario.reader import _Reader, _short
 
 # [motor]: toml key -> (field, lowest, highest, unit); the range is physical, as the plant's.
 _MOTOR = {
@@ -62,24 +62,17 @@ class MotorParams:
 
 
 def _parse_motor(rd: _Reader, raw: Any, plant: PlantParams) -> MotorParams:
-    """The ``[motor]`` table: every key checked against its physical range; off, it takes
-    no key but ``enabled``."""
+    """The ``[motor]`` table: every key checked against its physical range; off, it then
+    takes no key but ``enabled``."""
     mo = rd.table(raw, "motor")
     rd.known(mo, "motor.", ("enabled", "motors", *_MOTOR))
     enabled = mo.get("enabled", False)
     if not isinstance(enabled, bool):
         raise rd.fail("motor.enabled", "must be true or false")
-    if not enabled:
-        for key in mo:
-            if key != "enabled":
-                raise rd.fail(
-                    f"motor.{key}",
-                    "does not apply with motor.enabled = false (the ideal torque): drop it, "
-                    "or enable the motor",
-                )
     motors = mo.get("motors", MotorParams.motors)
     if isinstance(motors, bool) or not isinstance(motors, int) or not 1 <= motors <= MAX_MOTORS:
-        raise rd.fail("motor.motors", f"must be an integer in [1, {MAX_MOTORS}], got {motors!r}")
+        shown = _short(motors) if isinstance(motors, int) else repr(motors)
+        raise rd.fail("motor.motors", f"must be an integer in [1, {MAX_MOTORS}], got {shown}")
     defaults = MotorParams()
     values: dict[str, float] = {}
     for key, (name, low, high, unit) in _MOTOR.items():
@@ -88,6 +81,14 @@ def _parse_motor(rd: _Reader, raw: Any, plant: PlantParams) -> MotorParams:
             where = f"[{low:g}, {high:g}] {unit}".rstrip()
             raise rd.fail(f"motor.{key}", f"must be in {where}, got {v!r}")
         values[name] = v
+    if not enabled:  # each key checked first: a bad value is named as such
+        for key in mo:
+            if key != "enabled":
+                raise rd.fail(
+                    f"motor.{key}",
+                    "does not apply with motor.enabled = false (the ideal torque): drop it, "
+                    "or enable the motor",
+                )
     if enabled and math.isfinite(plant.tau_max):
         # The motor's own limits bound the torque; a second, ideal clip would hide them.
         raise rd.fail(

@@ -105,6 +105,8 @@ class _Reader:
         full = f"{prefix}{key}"
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self.fail(full, f"must be a number, got {type(v).__name__} {v!r}")
+        if isinstance(v, int) and not abs(v) < 1e300:  # beyond a float, or close to
+            raise self.fail(full, f"must be a finite number within ±1e300, got {_short(v)}")
         v = float(v)
         if not math.isfinite(v):
             raise self.fail(full, f"must be finite, got {v!r}")
@@ -138,8 +140,17 @@ def _integer(rd: _Reader, raw: dict[str, Any], key: str, prefix: str, hi: int) -
     if isinstance(v, bool) or not isinstance(v, int):
         raise rd.fail(f"{prefix}{key}", f"must be a whole number, got {type(v).__name__} {v!r}")
     if not 0 <= v <= hi:
-        raise rd.fail(f"{prefix}{key}", f"must be between 0 and {hi}, got {v!r}")
+        raise rd.fail(f"{prefix}{key}", f"must be between 0 and {hi}, got {_short(v)}")
     return v
+
+
+def _short(v: int) -> str:
+    """An integer as a message shows it: in full up to 15 digits, else as ``1.23e+300``."""
+    digits = str(abs(v))
+    if len(digits) <= 15:
+        return str(v)
+    sign = "-" if v < 0 else ""
+    return f"{sign}{digits[0]}.{digits[1:3]}e+{len(digits) - 1}"
 
 
 # ---------------------------------------------------------------- a record's own rules
