@@ -158,7 +158,12 @@ def _parse_sensing(rd: _Reader, raw: dict[str, Any], timestep: float) -> dict[st
     custom = rd.table(est.get("custom"), "estimator.custom")
     if custom and etype in ESTIMATOR_TYPES:
         raise rd.fail("estimator.custom", f"applies to a module:Class estimator, not {etype!r}")
-    uses = _USES.get(etype, ())
+    edef = EstimatorSpec()
+    evals = {
+        f: rd.num(est, k, "estimator.", getattr(edef, f) / scale, positive=True) * scale
+        for k, (f, scale) in _ESTIMATOR.items()
+    }
+    uses = _USES.get(etype, ())  # each value checked first: a bad one is named as such
     for k in _ESTIMATOR:
         if k in est and k not in uses:
             raise rd.fail(
@@ -166,11 +171,6 @@ def _parse_sensing(rd: _Reader, raw: dict[str, Any], timestep: float) -> dict[st
                 f"does not apply to estimator.type = {etype!r} (it reads "
                 f"{', '.join(uses) or 'none of the [estimator] keys'})",
             )
-    edef = EstimatorSpec()
-    evals = {
-        f: rd.num(est, k, "estimator.", getattr(edef, f) / scale, positive=True) * scale
-        for k, (f, scale) in _ESTIMATOR.items()
-    }
     estimator = EstimatorSpec(type=etype, custom=tuple(sorted(custom.items())), **evals)
 
     sn = rd.table(raw.get("sensors"), "sensors")
