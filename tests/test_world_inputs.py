@@ -113,14 +113,19 @@ def test_a_lean_profile_ramps_from_the_riders_initial_lean() -> None:
     ("points", "rule"),
     [
         ("[[0, 5]]", "must start at the rider's initial lean"),
-        ("[[0, 0], [100, 5]]", "must lie inside the run"),
-        ("[[8, 5]]", "must lie inside the run"),  # rider-lean: duration_s = 8
+        ("[[100, 5]]", "must start inside the run"),
+        ("[[8, 5], [9, 0]]", "must start inside the run"),  # rider-lean: duration_s = 8
     ],
 )
 def test_a_lean_that_snaps_or_outlasts_the_run_is_refused(points: str, rule: str) -> None:
     with pytest.raises(ScenarioError, match=rule) as err:
         scenario.load("rider-lean", [f"world.lean.points_s_deg={points}"])
     assert err.value.key == "world.lean.points_s_deg"
+
+
+def test_a_lean_that_starts_inside_the_run_may_go_on_past_its_end() -> None:
+    sc = scenario.load("rider-lean", ["duration_s=3"])  # its profile runs to 5 s
+    assert sc.world.options.lean is not None and sc.world.options.lean.angle(0.5) == 0.0
 
 
 # ---------------------------------------------------------------- keys a switch turns off

@@ -422,7 +422,8 @@ _WORLD_KEYS = (
 
 def _parse_lean(rd: _Reader, raw: Any, duration: float) -> Lean | None:
     """``[world.lean]``: ``points_s_deg = [[t, angle], ...]``, the rider's lean profile, from
-    the rider's initial lean (0 at t = 0: a first point at t = 0 is 0) and inside the run."""
+    the rider's initial lean (0 at t = 0: a first point at t = 0 is 0), its first point
+    inside the run."""
     if raw is None:
         return None
     t = rd.table(raw, "world.lean")
@@ -440,12 +441,13 @@ def _parse_lean(rd: _Reader, raw: Any, duration: float) -> Lean | None:
         lean = Lean(tuple((float(a), float(b) * _DEG) for a, b in pts))  # type: ignore[union-attr]
     except ParameterError as exc:
         raise rd.fail("world.lean.points_s_deg", f"{exc.key}: {exc.rule}") from None
+    first = pts[0][0]  # type: ignore[index]
+    if not first < duration:  # as a push's start_s: the profile may go on past the end
+        raise rd.fail(
+            "world.lean.points_s_deg",
+            f"must start inside the run (first t < duration_s = {duration:g}), got t = {first:g} s",
+        )
     for t_s, angle in pts:  # type: ignore[union-attr]
-        if not t_s < duration:
-            raise rd.fail(
-                "world.lean.points_s_deg",
-                f"must lie inside the run (t < duration_s = {duration:g}), got t = {t_s:g} s",
-            )
         if t_s == 0 and angle != 0:
             raise rd.fail(
                 "world.lean.points_s_deg",
