@@ -37,7 +37,9 @@ def locked(output: Path, flag: str = "-o") -> Iterator[None]:
     made = [f for f in (lock.absolute().parent, *lock.absolute().parents) if not f.exists()]
     lock.parent.mkdir(parents=True, exist_ok=True)
     while True:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        # Held read-only: a file open for writing would keep its filesystem from being
+        # remounted read-only (and count as a write in flight) for the whole study.
+        fd = os.open(lock, os.O_RDONLY | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -56,8 +58,8 @@ def locked(output: Path, flag: str = "-o") -> Iterator[None]:
             pass
         os.close(fd)
     try:
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        with open(lock, "w", encoding="ascii") as pid:  # who holds it, for a refused second
+            pid.write(f"{os.getpid()}\n")
         yield
     finally:
         with contextlib.suppress(OSError):
