@@ -243,3 +243,44 @@ def test_a_stop_signal_while_the_sinks_close_still_finishes_every_log(tmp_path: 
     assert proc.returncode == 128 + signal.SIGTERM, err
     cols, meta = read_log(log)  # finished: the normal reader opens it
     assert meta["run"]["status"] == "completed" and len(cols["t"]) == 500
+
+
+SIGNAL_AS_A_SINK_OPENS = """
+import os, signal, sys
+from segway_mj import scenario, signals
+from segway_mj.logs.mcap.sink import McapSink
+from segway_mj.sim import simulate
+
+signals.install()
+
+
+class SignalInOpen(McapSink):  # an MCAP sink that gets a real SIGTERM once its log is open
+    def open(self, scenario, metadata):
+        super().open(scenario, metadata)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+try:
+    simulate(scenario.load("paper-fig2", ["duration_s=0.5"]), sinks=[SignalInOpen(sys.argv[1])])
+    sys.exit(0)
+except signals.Interrupted as exc:
+    sys.exit(signals.exit_code(exc)[0])
+"""
+
+
+def test_a_stop_signal_as_a_sink_opens_still_closes_it(tmp_path: Path) -> None:
+    """A SIGTERM that lands inside a sink's open, once its log is started (McapSink's
+    hand-over to its writer process ends there), waits until the sink counts as open: the
+    run stops at once and the log is finished ``interrupted``, not left ``aborted``."""
+    log = tmp_path / "open.mcap"
+    proc = popen(
+        [sys.executable, "-c", SIGNAL_AS_A_SINK_OPENS, str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+    try:
+        _out, err = proc.communicate(timeout=FINISH_S)
+    finally:
+        kill_quietly(proc)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    _cols, meta = read_log(log)  # finished: the normal reader opens it
+    assert meta["run"]["status"] == "interrupted", meta["run"]

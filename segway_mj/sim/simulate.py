@@ -74,9 +74,12 @@ def simulate(
 
     status, events = "completed", list[Event]()
     try:
-        for s in sinks:
-            s.open(scenario, dict(metadata or {}))
-            opened.append(s)
+        # A stop signal while a sink opens waits until it is counted as open: a sink opened
+        # but not counted would never be closed (an MCAP log left ``aborted``).
+        with held():
+            for s in sinks:
+                s.open(scenario, dict(metadata or {}))
+                opened.append(s)
         with timers_off():  # MuJoCo's profiling clock: a quarter of a step (pipeline.mjapi)
             run.execute(deliver)
         status, events = run.outcome()
