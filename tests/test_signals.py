@@ -227,13 +227,11 @@ except signals.Interrupted as exc:
 """
 
 
-def test_a_stop_signal_while_the_sinks_close_still_finishes_every_log(tmp_path: Path) -> None:
-    """The gap between the last physics step and the last sink's close: a SIGTERM there
-    (sent by the first sink's close, so it lands in the gap every time) waits until every
-    sink is closed, then stops the process as any other."""
-    log = tmp_path / "end.mcap"
+def _stopped_by_its_own_sigterm(script: str, log: Path) -> None:
+    """Run ``script`` (which logs to ``log`` and sends itself a SIGTERM) to its end: it must
+    stop as a SIGTERM stops a run."""
     proc = popen(
-        [sys.executable, "-c", SIGNAL_AT_THE_END, str(log)],
+        [sys.executable, "-c", script, str(log)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
     )  # fmt: skip
     try:
@@ -241,6 +239,14 @@ def test_a_stop_signal_while_the_sinks_close_still_finishes_every_log(tmp_path: 
     finally:
         kill_quietly(proc)
     assert proc.returncode == 128 + signal.SIGTERM, err
+
+
+def test_a_stop_signal_while_the_sinks_close_still_finishes_every_log(tmp_path: Path) -> None:
+    """The gap between the last physics step and the last sink's close: a SIGTERM there
+    (sent by the first sink's close, so it lands in the gap every time) waits until every
+    sink is closed, then stops the process as any other."""
+    log = tmp_path / "end.mcap"
+    _stopped_by_its_own_sigterm(SIGNAL_AT_THE_END, log)
     cols, meta = read_log(log)  # finished: the normal reader opens it
     assert meta["run"]["status"] == "completed" and len(cols["t"]) == 500
 
@@ -273,14 +279,6 @@ def test_a_stop_signal_as_a_sink_opens_still_closes_it(tmp_path: Path) -> None:
     hand-over to its writer process ends there), waits until the sink counts as open: the
     run stops at once and the log is finished ``interrupted``, not left ``aborted``."""
     log = tmp_path / "open.mcap"
-    proc = popen(
-        [sys.executable, "-c", SIGNAL_AS_A_SINK_OPENS, str(log)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
-    )  # fmt: skip
-    try:
-        _out, err = proc.communicate(timeout=FINISH_S)
-    finally:
-        kill_quietly(proc)
-    assert proc.returncode == 128 + signal.SIGTERM, err
+    _stopped_by_its_own_sigterm(SIGNAL_AS_A_SINK_OPENS, log)
     _cols, meta = read_log(log)  # finished: the normal reader opens it
     assert meta["run"]["status"] == "interrupted", meta["run"]
